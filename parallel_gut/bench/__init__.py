@@ -1,0 +1,21 @@
+"""Named benchmarks: ``python -m parallel_gut bench NAME [--out DIR]``.
+
+Each writes ``NAME.json`` and ``NAME.png`` into the output directory and prints its figures.
+"""
+from __future__ import annotations
+
+import importlib
+
+from ..config import ConfigError
+
+BENCHMARKS = {
+    "ep-convergence": "ep_convergence",
+    "ep-work-precision": "ep_work_precision",
+}
+
+
+def run_benchmark(name: str, out_dir: str, comm, quick: bool = False) -> dict:
+    if name not in BENCHMARKS:
+        raise ConfigError(f"unknown benchmark {name!r} (known: {', '.join(sorted(BENCHMARKS))})")
+    module = importlib.import_module(f"{__name__}.{BENCHMARKS[name]}")
+    return module.run(out_dir, comm, quick=quick)

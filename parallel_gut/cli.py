@@ -1,0 +1,110 @@
+"""Command line: ``python -m parallel_gut [run] [SCENE | FILE.toml] [--out DIR] [--set k=v]``.
+
+Other commands: ``scenes`` (list the built-in scenes), ``bench NAME [--out DIR]``.
+Single-dash options (``-ep_ts_type beuler``, ``-snes_monitor``, ``-log_view``) go to the PETSc
+options database, which is initialised with them before anything else is imported.
+
+Bad input (unknown scene, missing file, unknown key, wrong type, value out of range, a mesh
+that cannot be built) gives one ``error:`` line and exit status 2 on every rank, with no
+traceback and no output directory.
+"""
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+
+EXIT_INPUT = 2
+_NUMBER = re.compile(r"^-?\d+(\.\d*)?([eE][-+]?\d+)?$")
+
+
+def split_petsc_args(argv: list[str]) -> tuple[list[str], list[str]]:
+    """Separate PETSc options (single dash + name, optional value) from our arguments."""
+    ours, petsc = [], []
+    i = 0
+    while i < len(argv):
+        arg = argv[i]
+        if arg.startswith("-") and not arg.startswith("--") and len(arg) > 2 and not _NUMBER.match(arg):
+            petsc.append(arg)
+            if i + 1 < len(argv) and (not argv[i + 1].startswith("-") or _NUMBER.match(argv[i + 1])):
+                petsc.append(argv[i + 1])
+                i += 1
+        else:
+            ours.append(arg)
+        i += 1
+    return ours, petsc
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m parallel_gut", description=__doc__.split("\n")[0],
+                                epilog="PETSc options (single dash) are passed through.")
+    sub = p.add_subparsers(dest="command")
+    run = sub.add_parser("run", help="run a scene (the default command)")
+    run.add_argument("scene", nargs="?", default=None, help="built-in scene or TOML file")
+    run.add_argument("--out", default=None, help="output directory (default results/SCENE)")
+    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override one config key, e.g. --set time.end_time_s=30")
+    sub.add_parser("scenes", help="list the built-in scenes")
+    bench = sub.add_parser("bench", help="run a named benchmark")
+    bench.add_argument("name", help="benchmark name (see 'bench list')")
+    bench.add_argument("--out", default=None, help="output directory (default results/bench)")
+    bench.add_argument("--quick", action="store_true", help="smaller sizes, for a smoke run")
+    return p
+
+
+class InputError(Exception):
+    """Bad input found after configuration (e.g. a benchmark name)."""
+
+
+def _fail(comm, message: str) -> int:
+    if comm.rank == 0:
+        print(f"error: {message}", file=sys.stderr, flush=True)
+    return EXIT_INPUT
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    ours, petsc = split_petsc_args(argv)
+    import petsc4py
+    petsc4py.init([sys.argv[0]] + petsc)
+    from mpi4py import MPI
+    comm = MPI.COMM_WORLD
+
+    commands = {"run", "scenes", "bench", "-h", "--help"}
+    if not ours or ours[0] not in commands:
+        ours = ["run"] + ours
+    try:
+        args = _parser().parse_args(ours)
+    except SystemExit as exc:  # argparse printed its one-line usage error
+        return EXIT_INPUT if exc.code else 0
+
+    from .config import ConfigError, builtin_scenes, load
+    if args.command == "scenes":
+        if comm.rank == 0:
+            for name, path in sorted(builtin_scenes().items()):
+                print(f"{name:20s} {load(str(name)).scene.description}")
+        return 0
+
+    from .geometry import GeometryError
+    try:
+        if args.command == "bench":
+            from .bench import run_benchmark
+            run_benchmark(args.name, args.out or "results/bench", comm, quick=args.quick)
+            return 0
+        cfg = load(args.scene, args.set)
+    except (ConfigError, GeometryError, InputError) as err:
+        return _fail(comm, str(err))
+
+    from . import scenes
+    out = args.out or f"results/{cfg.scene.name}"
+    try:
+        summary = scenes.run(cfg, out, comm)
+    except (ConfigError, GeometryError, InputError) as err:
+        return _fail(comm, str(err))
+    except Exception as err:  # a failure on one rank must not leave the others waiting
+        print(f"error (rank {comm.rank}): {type(err).__name__}: {err}", file=sys.stderr, flush=True)
+        comm.Abort(1)
+    if comm.rank == 0:
+        wall = summary["phases"]["total"]["wall_s"]
+        print(f"done: {cfg.scene.name} in {wall:.1f} s -> {out}/summary.json", flush=True)
+    return 0

@@ -1,0 +1,150 @@
+"""Every dolfinx call whose spelling differs between 0.5.2 (Debian 12) and 0.9.0 (Debian 13).
+
+Project code calls plain dolfinx for everything that is the same in both versions and these
+wrappers for the rest; nothing else in the package looks at the dolfinx version. The
+differences are listed, with how each was verified, in ``docs/compat.md``.
+"""
+from __future__ import annotations
+
+import numpy as np
+import dolfinx
+import dolfinx.fem.petsc  # noqa: F401  (makes fem.petsc available on 0.5.2)
+import ufl
+from dolfinx import fem, geometry
+from petsc4py import PETSc
+
+# One feature flag: 0.5.2 has no fem.functionspace factory.
+NEW_API = hasattr(fem, "functionspace")
+
+if NEW_API:  # pragma: no cover - exercised inside the Debian 13 root
+    import basix.ufl
+
+DOLFINX_VERSION = dolfinx.__version__
+scalar_type = getattr(dolfinx, "default_scalar_type", PETSc.ScalarType)
+
+
+def element(mesh, family: str, degree: int, shape: tuple | None = None):
+    """A UFL/basix element of ``family``/``degree`` with value ``shape`` on ``mesh``'s cell."""
+    if NEW_API:
+        return basix.ufl.element(family, mesh.topology.cell_name(), degree,
+                                 shape=shape if shape else None)
+    cell = mesh.ufl_cell()
+    if not shape:
+        return ufl.FiniteElement(family, cell, degree)
+    if len(shape) == 1:
+        return ufl.VectorElement(family, cell, degree, dim=shape[0])
+    return ufl.TensorElement(family, cell, degree, shape=shape)
+
+
+def function_space(mesh, family: str, degree: int, shape: tuple | None = None):
+    """A (blocked, for vector ``shape``) Lagrange/DG space."""
+    if NEW_API:
+        return fem.functionspace(mesh, element(mesh, family, degree, shape))
+    return fem.FunctionSpace(mesh, element(mesh, family, degree, shape))
+
+
+def mixed_space(mesh, parts):
+    """A mixed space from ``[(family, degree, shape), ...]``."""
+    elements = [element(mesh, *part) for part in parts]
+    if NEW_API:
+        return fem.functionspace(mesh, basix.ufl.mixed_element(elements))
+    return fem.FunctionSpace(mesh, ufl.MixedElement(elements))
+
+
+def model_to_mesh(model, comm, rank: int = 0, gdim: int = 3):
+    """gmsh model -> (mesh, cell_tags, facet_tags), ghosted by shared facet on both versions."""
+    from dolfinx.io import gmshio
+    if NEW_API:
+        partitioner = dolfinx.mesh.create_cell_partitioner(dolfinx.mesh.GhostMode.shared_facet)
+        mesh, cell_tags, facet_tags = gmshio.model_to_mesh(model, comm, rank, gdim=gdim,
+                                                           partitioner=partitioner)[:3]
+    else:
+        mesh, cell_tags, facet_tags = gmshio.model_to_mesh(model, comm, rank, gdim=gdim)
+    return mesh, cell_tags, facet_tags
+
+
+def write_meshtags(xdmf, tags, mesh) -> None:
+    if NEW_API:
+        xdmf.write_meshtags(tags, mesh.geometry)
+    else:
+        xdmf.write_meshtags(tags)
+
+
+def petsc_vec(u: fem.Function) -> PETSc.Vec:
+    """The ghosted PETSc vector behind a Function."""
+    return u.x.petsc_vec if NEW_API else u.vector
+
+
+def apply_lifting(b, forms, bcs, x0=None, scale: float = 1.0) -> None:
+    # Positional: 0.5.2 calls the factor ``scale``, 0.9 ``alpha``.
+    fem.petsc.apply_lifting(b, forms, bcs, [] if x0 is None else x0, scale)
+
+
+def set_bc(b, bcs, x0=None, scale: float = 1.0) -> None:
+    fem.petsc.set_bc(b, bcs, x0, scale)
+
+
+def as_array2d(adjacency) -> np.ndarray:
+    """geometry.dofmap / dofmap.list as a 2-D array (AdjacencyList in 0.5.2)."""
+    if isinstance(adjacency, np.ndarray):
+        return adjacency
+    return adjacency.array.reshape(-1, adjacency.offsets[1] - adjacency.offsets[0])
+
+
+def bb_tree(mesh, dim: int | None = None):
+    dim = mesh.topology.dim if dim is None else dim
+    if NEW_API:
+        return geometry.bb_tree(mesh, dim)
+    return geometry.BoundingBoxTree(mesh, dim)
+
+
+def colliding_cells(mesh, tree, points: np.ndarray):
+    """For each of ``points`` (N, 3), a cell that contains it on this rank, or -1."""
+    points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+    if NEW_API:
+        candidates = geometry.compute_collisions_points(tree, points)
+    else:
+        candidates = geometry.compute_collisions(tree, points)
+    colliding = geometry.compute_colliding_cells(mesh, candidates, points)
+    cells = np.full(len(points), -1, dtype=np.int32)
+    for i in range(len(points)):
+        links = colliding.links(i)
+        if len(links):
+            cells[i] = links[0]
+    return cells
+
+
+def rigid_body_modes(V) -> PETSc.NullSpace:
+    """The six rigid-body modes of a 3-D blocked vector space (AMG near-nullspace)."""
+    x = V.tabulate_dof_coordinates()
+    n_owned = V.dofmap.index_map.size_local
+    bs = V.dofmap.index_map_bs
+    if NEW_API:
+        vectors = [dolfinx.la.vector(V.dofmap.index_map, bs) for _ in range(6)]
+        arrays = [v.array for v in vectors]
+    else:
+        vectors = [dolfinx.la.create_petsc_vector(V.dofmap.index_map, bs) for _ in range(6)]
+        arrays = [v.array for v in vectors]
+    xo = x[:n_owned]
+    for i in range(3):
+        arrays[i][i:n_owned * bs:bs] = 1.0
+    arrays[3][0:n_owned * bs:bs] = -xo[:, 1]
+    arrays[3][1:n_owned * bs:bs] = xo[:, 0]
+    arrays[4][0:n_owned * bs:bs] = xo[:, 2]
+    arrays[4][2:n_owned * bs:bs] = -xo[:, 0]
+    arrays[5][2:n_owned * bs:bs] = xo[:, 1]
+    arrays[5][1:n_owned * bs:bs] = -xo[:, 2]
+    dolfinx.la.orthonormalize(vectors)
+    petsc_vectors = [v.petsc_vec for v in vectors] if NEW_API else vectors
+    return PETSc.NullSpace().create(vectors=petsc_vectors)
+
+
+def has_adios2() -> bool:
+    return bool(getattr(dolfinx, "has_adios2", getattr(dolfinx.common, "has_adios2", False)))
+
+
+def versions() -> dict:
+    return {"dolfinx": DOLFINX_VERSION,
+            "petsc": ".".join(str(v) for v in PETSc.Sys.getVersion()),
+            "petsc4py": __import__("petsc4py").__version__,
+            "ufl": ufl.__version__}

@@ -1,0 +1,357 @@
+"""Typed configuration: TOML scenes -> dataclasses, validated once, with units in the names.
+
+Units: lengths in cm, time in s, stresses in kPa, spring stiffness in kPa/cm. A field's
+metadata holds its documentation (``doc``), and where it applies its range (``min``/``max``,
+inclusive unless ``min_open``) or its allowed ``choices``. Any problem gives a
+:class:`ConfigError` whose message names the offending key; the command line turns that into
+one error line and exit status 2.
+
+A scene is a TOML file in ``parallel_gut/scenes``; a user's TOML file names its base scene
+with ``scene.base = "..."`` (default: the scene of the same name, else ``ep-tube``) and
+overrides any of its keys; ``--set key=value`` overrides single keys last.
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+
+DEFAULT_SCENE = "ep-tube"  # what `python -m parallel_gut` runs
+
+
+class ConfigError(ValueError):
+    """A configuration problem, with the offending key or file in its message."""
+
+
+def _f(default, doc, *, min=None, max=None, min_open=False, choices=None):
+    meta = {"doc": doc, "min": min, "max": max, "min_open": min_open, "choices": choices}
+    if isinstance(default, (list, dict)) or dataclasses.is_dataclass(default):
+        return field(default_factory=lambda: copy.deepcopy(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+ZONE_KINDS = ("healthy", "pre_strangulation", "strangulation", "adhesion")
+
+
+# --------------------------------------------------------------------------------------------
+# Geometry
+@dataclass
+class Zone:
+    kind: str = _f("strangulation", "tissue zone", choices=ZONE_KINDS[1:])
+    s_start_cm: float = _f(0.0, "start of the zone, arc length along the centreline [cm]", min=0.0)
+    s_end_cm: float = _f(1.0, "end of the zone, arc length along the centreline [cm]", min=0.0)
+
+
+@dataclass
+class TubeGeometry:
+    outer_radius_cm: float = _f(1.0, "outer radius of the wall [cm]", min=0.0, min_open=True)
+    wall_thickness_cm: float = _f(0.3, "wall thickness [cm]", min=0.0, min_open=True)
+    limb_length_cm: float = _f(8.0, "length of each straight limb [cm]", min=0.0, min_open=True)
+    limb_spacing_cm: float = _f(2.3, "distance between the two limbs' centrelines [cm]",
+                                min=0.0, min_open=True)
+    bend_radius_cm: float = _f(1.15, "centreline radius of the two quarter bends [cm]; "
+                               "<= limb_spacing/2, a straight piece joins them", min=0.0,
+                               min_open=True)
+    mesh_size_cm: float = _f(0.35, "target element size [cm]", min=0.0, min_open=True)
+    contact_mesh_size_cm: float = _f(0.25, "element size on the facing walls [cm]", min=0.0,
+                                     min_open=True)
+    contact_half_angle_deg: float = _f(60.0, "half-angle of the facing-wall strip that forms "
+                                       "the contact surfaces [deg]", min=5.0, max=90.0)
+
+
+@dataclass
+class SlabGeometry:
+    length_cm: float = _f(10.0, "slab length along x (= arc length s) [cm]", min=0.0, min_open=True)
+    width_cm: float = _f(0.4, "slab width in y and z [cm]", min=0.0, min_open=True)
+    cells_along: int = _f(100, "cells along the length", min=1)
+    cells_across: int = _f(2, "cells across the width (y and z)", min=1)
+
+
+@dataclass
+class GeometryConfig:
+    kind: str = _f("u-tube", "geometry type", choices=("u-tube", "slab"))
+    tube: TubeGeometry = _f(TubeGeometry(), "U-tube parameters (kind = 'u-tube')")
+    slab: SlabGeometry = _f(SlabGeometry(), "straight slab parameters (kind = 'slab')")
+    zones: list[Zone] = _f([], "tissue zones along s; cells outside every zone are healthy")
+
+
+# --------------------------------------------------------------------------------------------
+# Electrophysiology (paper Sec. 2.2 and Table A.1)
+@dataclass
+class LayerParameters:
+    k: float = _f(10.0, "reaction rate of the cubic f(u) = k u (u - a)(1 - u) [1/s]", min=0.0)
+    a: float = _f(0.06, "excitation threshold [-]")
+    beta: float = _f(0.0, "recovery offset beta [-]")
+    lam: float = _f(8.0, "recovery coupling lambda [-]")
+    diffusivity_cm2_s: float = _f(0.4, "diffusivity D [cm^2/s]", min=0.0)
+    gap_junction_1_s: float = _f(0.3, "layer coupling D_si (SMC) or D_is (ICC) [1/s]", min=0.0)
+
+
+@dataclass
+class StimulusConfig:
+    amplitude: float = _f(0.0, "I_stim^i added to du_i/dt [1/s]; 0 = ICC oscillates freely")
+    start_s: float = _f(0.0, "stimulus start [s]", min=0.0)
+    duration_s: float = _f(1.0, "stimulus duration [s]", min=0.0)
+    s_extent_cm: float = _f(1.0, "stimulated proximal length, s < s_extent [cm]", min=0.0)
+
+
+@dataclass
+class EPConfig:
+    smc: LayerParameters = _f(LayerParameters(), "SMC layer (Table A.1)")
+    icc: LayerParameters = _f(LayerParameters(k=7.0, a=0.5, beta=0.5, lam=8.0,
+                                              diffusivity_cm2_s=0.04), "ICC layer (Table A.1)")
+    eps_smc: float = _f(0.15, "SMC recovery rate epsilon_s [1/s]", min=0.0)
+    eps_icc_proximal: float = _f(0.0833, "ICC epsilon_i at s = 0 [1/s]", min=0.0)
+    eps_icc_distal: float = _f(0.03, "ICC epsilon_i at the distal end; linear in s between [1/s]",
+                               min=0.0)
+    coupling: str = _f("diffusive", "layer-coupling sign: 'diffusive' (each layer relaxes "
+                       "towards the other; default) or 'paper' (alpha_s=+1, alpha_i=-1 as "
+                       "printed, anti-diffusive)", choices=("diffusive", "paper"))
+    zone_diffusivity: bool = _f(True, "scale D_s and D_i by the zone factors below")
+    diffusivity_factor: dict = _f({"pre_strangulation": 0.5, "strangulation": 0.1,
+                                   "adhesion": 0.125},
+                                  "zone-wise factors on D_s and D_i (Appendix A)")
+    stimulus: StimulusConfig = _f(StimulusConfig(), "optional proximal ICC kick")
+    scheme: str = _f("ts", "time integration: 'ts' (PETSc TS, type from ts_type / -ep_ts_type) "
+                     "or 'strang' (Strang splitting: nodal RK4 reaction, Crank-Nicolson "
+                     "diffusion)", choices=("ts", "strang"))
+    ts_type: str = _f("arkimex", "default PETSc TS type (-ep_ts_type overrides); 'arkimex' "
+                      "treats the reaction explicitly, any other implicit type fully implicitly")
+    dt_s: float = _f(0.1, "(initial) time step [s]", min=0.0, min_open=True)
+    adaptive: bool = _f(True, "adaptive time step (TS types that support it)")
+    rtol: float = _f(1e-3, "relative local error tolerance of the adaptive step", min=0.0,
+                     min_open=True)
+    atol: float = _f(1e-3, "absolute local error tolerance of the adaptive step", min=0.0,
+                     min_open=True)
+    activation_threshold: float = _f(0.5, "u_s level that counts as activation [-]")
+
+
+# --------------------------------------------------------------------------------------------
+# Time, probes, output
+@dataclass
+class Probe:
+    name: str = _f("p", "probe name, used in the probes.csv column names")
+    point_cm: list[float] = _f([], "probe position (x, y, z) [cm]; if empty, s_cm is used")
+    s_cm: float = _f(-1.0, "arc length of a probe on the wall's outer surface [cm] (when "
+                     "point_cm is empty)")
+
+
+@dataclass
+class TimeConfig:
+    end_time_s: float = _f(60.0, "simulated end time [s]", min=0.0, min_open=True)
+    output_interval_s: float = _f(1.0, "interval between outputs and progress lines [s]",
+                                  min=0.0, min_open=True)
+
+
+@dataclass
+class OutputConfig:
+    fields: bool = _f(True, "write XDMF field files")
+    probes: list[Probe] = _f([], "point probes")
+    lumen_probes: int = _f(0, "extra probes equally spaced along s on the wall", min=0)
+
+
+@dataclass
+class SceneInfo:
+    name: str = _f("ep-tube", "scene name")
+    description: str = _f("", "one-line description")
+    base: str = _f("", "built-in scene this file overrides (user files)")
+    physics: list[str] = _f(["ep"], "parts of the model the scene builds")
+
+
+@dataclass
+class Config:
+    scene: SceneInfo = _f(SceneInfo(), "scene identity")
+    geometry: GeometryConfig = _f(GeometryConfig(), "geometry and mesh")
+    ep: EPConfig = _f(EPConfig(), "electrophysiology")
+    time: TimeConfig = _f(TimeConfig(), "time span and output interval")
+    output: OutputConfig = _f(OutputConfig(), "what is written")
+
+
+# --------------------------------------------------------------------------------------------
+# Building dataclasses from dictionaries, with errors that name the key
+def _type_name(tp) -> str:
+    return getattr(tp, "__name__", str(tp))
+
+
+def _convert(value, tp, key: str):
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{key}: expected a table, got {type(value).__name__}")
+        return from_dict(tp, value, key)
+    if origin is list:
+        if not isinstance(value, list):
+            raise ConfigError(f"{key}: expected a list, got {type(value).__name__}")
+        (item_tp,) = typing.get_args(tp)
+        return [_convert(v, item_tp, f"{key}[{i}]") for i, v in enumerate(value)]
+    if tp is dict or origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{key}: expected a table, got {type(value).__name__}")
+        return dict(value)
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key}: expected a number, got {value!r}")
+        if not math.isfinite(float(value)):
+            raise ConfigError(f"{key}: must be finite, got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key}: expected an integer, got {value!r}")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: expected true or false, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r}")
+        return value
+    raise ConfigError(f"{key}: unsupported type {_type_name(tp)}")  # pragma: no cover
+
+
+def _check_range(value, meta, key: str) -> None:
+    choices = meta.get("choices")
+    if choices is not None and value not in choices:
+        raise ConfigError(f"{key}: {value!r} is not one of {', '.join(map(repr, choices))}")
+    lo, hi = meta.get("min"), meta.get("max")
+    if lo is not None and (value < lo or (meta.get("min_open") and value == lo)):
+        op = ">" if meta.get("min_open") else ">="
+        raise ConfigError(f"{key}: must be {op} {lo}, got {value!r}")
+    if hi is not None and value > hi:
+        raise ConfigError(f"{key}: must be <= {hi}, got {value!r}")
+
+
+def from_dict(cls, data: dict, prefix: str = ""):
+    """Build dataclass ``cls`` from ``data``: unknown keys, wrong types, bad values raise."""
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in fields:
+            near = [n for n in fields if n.split("_")[0] == str(key).split("_")[0]]
+            hint = f" (did you mean {', '.join(near)}?)" if near else ""
+            raise ConfigError(f"{prefix + '.' if prefix else ''}{key}: unknown key{hint}")
+    kwargs = {}
+    for name, f in fields.items():
+        key = f"{prefix}.{name}" if prefix else name
+        if name in data:
+            value = _convert(data[name], hints[name], key)
+            if not dataclasses.is_dataclass(value) and not isinstance(value, (list, dict)):
+                _check_range(value, f.metadata, key)
+            kwargs[name] = value
+    return cls(**kwargs)
+
+
+def to_dict(obj) -> dict:
+    return dataclasses.asdict(obj)
+
+
+def merge(base: dict, override: dict) -> dict:
+    """Recursive dictionary merge; tables merge, everything else (lists included) replaces."""
+    out = copy.deepcopy(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Scenes
+def builtin_scenes() -> dict[str, Path]:
+    root = resources.files("parallel_gut") / "scenes"
+    return {Path(p.name).stem: Path(str(p)) for p in root.iterdir() if p.name.endswith(".toml")}
+
+
+def _read_toml(path: Path) -> dict:
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a directory, not a TOML file") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: invalid TOML: {err}") from None
+
+
+def parse_set(assignment: str) -> dict:
+    """``a.b.c=value`` (value in TOML syntax; bare words are strings) -> nested dict."""
+    if "=" not in assignment:
+        raise ConfigError(f"--set {assignment}: expected key=value")
+    key, raw = assignment.split("=", 1)
+    key = key.strip()
+    if not key or any(not part for part in key.split(".")):
+        raise ConfigError(f"--set {assignment}: empty key")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw  # bare string
+    out: dict = {}
+    node = out
+    parts = key.split(".")
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+    node[parts[-1]] = value
+    return out
+
+
+def load(scene_or_path: str | None = None, sets: typing.Sequence[str] = ()) -> Config:
+    """Resolve a built-in scene name or a TOML path, apply ``--set`` overrides, validate."""
+    scenes = builtin_scenes()
+    name = scene_or_path or DEFAULT_SCENE
+    if name in scenes:
+        data = _read_toml(scenes[name])
+    elif name.endswith(".toml") or Path(name).exists():
+        user = _read_toml(Path(name))
+        scene = user.get("scene", {}) if isinstance(user.get("scene", {}), dict) else {}
+        base = scene.get("base") or (scene.get("name") if scene.get("name") in scenes
+                                     else "ep-tube")
+        if base not in scenes:
+            raise ConfigError(f"{name}: scene.base: unknown scene {base!r} "
+                              f"(known: {', '.join(sorted(scenes))})")
+        data = merge(_read_toml(scenes[base]), user)
+    else:
+        raise ConfigError(f"unknown scene {name!r} and no such file "
+                          f"(known scenes: {', '.join(sorted(scenes))})")
+    for assignment in sets:
+        data = merge(data, parse_set(assignment))
+    cfg = from_dict(Config, data)
+    validate(cfg)
+    return cfg
+
+
+def validate(cfg: Config) -> None:
+    """Checks that involve more than one key."""
+    tube = cfg.geometry.tube
+    if tube.wall_thickness_cm >= tube.outer_radius_cm:
+        raise ConfigError("geometry.tube.wall_thickness_cm: must be < outer_radius_cm "
+                          f"({tube.wall_thickness_cm} >= {tube.outer_radius_cm})")
+    if cfg.geometry.kind == "u-tube":
+        if tube.bend_radius_cm <= tube.outer_radius_cm:
+            raise ConfigError("geometry.tube.bend_radius_cm: must exceed outer_radius_cm "
+                              "or the bend folds onto itself")
+        if tube.bend_radius_cm > tube.limb_spacing_cm / 2 + 1e-12:
+            raise ConfigError("geometry.tube.bend_radius_cm: must be <= limb_spacing_cm / 2")
+    for i, zone in enumerate(cfg.geometry.zones):
+        if zone.s_end_cm <= zone.s_start_cm:
+            raise ConfigError(f"geometry.zones[{i}]: s_end_cm must exceed s_start_cm")
+    for key, value in cfg.ep.diffusivity_factor.items():
+        if key not in ZONE_KINDS[1:]:
+            raise ConfigError(f"ep.diffusivity_factor.{key}: unknown zone kind "
+                              f"(known: {', '.join(ZONE_KINDS[1:])})")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
+            raise ConfigError(f"ep.diffusivity_factor.{key}: must be a number >= 0")
+    if cfg.time.output_interval_s > cfg.time.end_time_s:
+        raise ConfigError("time.output_interval_s: must be <= time.end_time_s")
+    for i, probe in enumerate(cfg.output.probes):
+        if probe.point_cm and len(probe.point_cm) != 3:
+            raise ConfigError(f"output.probes[{i}].point_cm: expected 3 coordinates")
+        if not probe.point_cm and probe.s_cm < 0:
+            raise ConfigError(f"output.probes[{i}]: give point_cm or s_cm >= 0")
