@@ -133,6 +133,21 @@ class EPConfig:
 
 
 # --------------------------------------------------------------------------------------------
+# Mechanics (paper Sec. 2.3, 4.1-4.5) -- owned by parallel_gut/mechanics.py and friends
+@dataclass
+class MechanicsConfig:
+    element: str = _f("P1-P1", "u-p element pair: 'P1-P1' (stabilised) or 'P2-P1' (Taylor-Hood)",
+                      choices=("P1-P1", "P2-P1"))
+
+
+# --------------------------------------------------------------------------------------------
+# Self-contact (paper Sec. 2.4) -- owned by parallel_gut/contact.py
+@dataclass
+class ContactConfig:
+    enabled: bool = _f(True, "penalty self-contact between the contact surfaces")
+
+
+# --------------------------------------------------------------------------------------------
 # Time, probes, output
 @dataclass
 class Probe:
@@ -169,6 +184,8 @@ class Config:
     scene: SceneInfo = _f(SceneInfo(), "scene identity")
     geometry: GeometryConfig = _f(GeometryConfig(), "geometry and mesh")
     ep: EPConfig = _f(EPConfig(), "electrophysiology")
+    mechanics: MechanicsConfig = _f(MechanicsConfig(), "active-strain mechanics")
+    contact: ContactConfig = _f(ContactConfig(), "self-contact")
     time: TimeConfig = _f(TimeConfig(), "time span and output interval")
     output: OutputConfig = _f(OutputConfig(), "what is written")
 

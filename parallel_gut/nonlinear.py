@@ -1,0 +1,120 @@
+"""A PETSc SNES on a dolfinx residual form: the one Newton solver of the package.
+
+The residual F(w) and its Jacobian (``ufl.derivative`` unless given) are assembled into
+PETSc objects; Dirichlet rows follow the usual lifting convention (b = x - g on BC rows, so
+the update drives the BC dofs to g). Every solver choice is a PETSc option under the
+problem's prefix (``-mech_snes_type``, ``-mech_ksp_type``, ``-mech_pc_type``, ...); the code
+only supplies defaults that the user's options override.
+
+Hooks let other parts of the model take part without reaching into SNES:
+``before_iteration(state)`` runs before each Newton iteration (e.g. a contact search with
+the pairing then frozen for that linearisation), and ``configure_pc(pc)`` sets up what needs
+objects rather than options (fieldsplit index sets, near-nullspaces).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import ufl
+from dolfinx import fem
+from petsc4py import PETSc
+
+from . import compat
+
+
+def set_default_options(prefix: str, defaults: dict) -> None:
+    """Put ``defaults`` into the options database unless the user gave them."""
+    opts = PETSc.Options()
+    for key, value in defaults.items():
+        if not opts.hasName(prefix + key):
+            opts[prefix + key] = value
+
+
+@dataclass
+class SolveResult:
+    converged: bool
+    reason: int
+    newton_its: int
+    krylov_its: int
+    residual_norms: list = field(default_factory=list)
+
+    @property
+    def krylov_its_per_newton(self) -> float:
+        return self.krylov_its / max(self.newton_its, 1)
+
+
+class NonlinearProblem:
+    """Newton (SNES) for F(state; test) = 0 with Dirichlet ``bcs``."""
+
+    def __init__(self, residual, state: fem.Function, bcs=(), jacobian=None, prefix="mech_",
+                 defaults: dict | None = None, before_iteration=None, configure_pc=None):
+        self.state = state
+        self.bcs = list(bcs)
+        self.prefix = prefix
+        if jacobian is None:
+            jacobian = ufl.derivative(residual, state, ufl.TrialFunction(state.function_space))
+        self.L = fem.form(residual)
+        self.a = fem.form(jacobian)
+        self.b = fem.petsc.create_vector(self.L)
+        self.A = fem.petsc.create_matrix(self.a)
+        self.x = compat.petsc_vec(state).copy()
+        self.before_iteration = before_iteration
+        set_default_options(prefix, {"snes_type": "newtonls", "snes_linesearch_type": "bt",
+                                     "snes_rtol": 1e-9, "snes_atol": 1e-10, "snes_max_it": 30,
+                                     "ksp_type": "preonly", "pc_type": "lu",
+                                     **(defaults or {})})
+        self.snes = snes = PETSc.SNES().create(state.function_space.mesh.comm)
+        snes.setOptionsPrefix(prefix)
+        snes.setFunction(self._residual, self.b)
+        snes.setJacobian(self._jacobian, self.A, self.A)
+        self._norms: list[float] = []
+        snes.setMonitor(lambda s, it, norm: self._norms.append(float(norm)))
+        if configure_pc is not None:
+            configure_pc(snes.getKSP().getPC())
+        snes.setFromOptions()
+        if before_iteration is not None:
+            snes.setUpdate(lambda s, it: self.before_iteration(self.state))
+
+    def _copy_in(self, x) -> None:
+        x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+        vec = compat.petsc_vec(self.state)
+        x.copy(vec)
+        vec.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+
+    def _residual(self, snes, x, b) -> None:
+        self._copy_in(x)
+        with b.localForm() as local:
+            local.set(0.0)
+        fem.petsc.assemble_vector(b, self.L)
+        compat.apply_lifting(b, [self.a], [self.bcs], [x], -1.0)
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        compat.set_bc(b, self.bcs, x, -1.0)
+
+    def _jacobian(self, snes, x, A, P) -> None:
+        self._copy_in(x)
+        A.zeroEntries()
+        fem.petsc.assemble_matrix(A, self.a, bcs=self.bcs)
+        A.assemble()
+
+    def residual_norm(self) -> float:
+        """||F|| at the current state (does not change the state)."""
+        saved = compat.petsc_vec(self.state).copy()
+        b = self.b.duplicate()
+        self._residual(self.snes, saved, b)
+        norm = b.norm()
+        saved.copy(compat.petsc_vec(self.state))
+        return norm
+
+    def solve(self) -> SolveResult:
+        """Newton from the current state; on failure the state is restored."""
+        self._norms = []
+        vec = compat.petsc_vec(self.state)
+        vec.copy(self.x)
+        start = self.x.copy()
+        self.snes.solve(None, self.x)
+        reason = self.snes.getConvergedReason()
+        result = SolveResult(reason > 0, reason, self.snes.getIterationNumber(),
+                             self.snes.getLinearSolveIterations(), list(self._norms))
+        self._copy_in(self.x if result.converged else start)
+        return result
