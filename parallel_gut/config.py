@@ -118,13 +118,15 @@ class EPConfig:
                                    "adhesion": 0.125},
                                   "zone-wise factors on D_s and D_i (Appendix A)")
     stimulus: StimulusConfig = _f(StimulusConfig(), "optional proximal ICC kick")
-    scheme: str = _f("ts", "time integration: 'ts' (PETSc TS, type from ts_type / -ep_ts_type) "
-                     "or 'strang' (Strang splitting: nodal RK4 reaction, Crank-Nicolson "
-                     "diffusion)", choices=("ts", "strang"))
+    scheme: str = _f("strang", "time integration: 'strang' (Strang splitting: nodal RK4 "
+                     "reaction, a PETSc TS Crank-Nicolson step for diffusion; the cheapest at "
+                     "1 % activation error in bench ep-work-precision) or 'ts' (monolithic "
+                     "PETSc TS of type ts_type); -ep_ts_type on the command line selects 'ts'",
+                     choices=("ts", "strang"))
     ts_type: str = _f("arkimex", "default PETSc TS type (-ep_ts_type overrides); 'arkimex' "
                       "treats the reaction explicitly, any other implicit type fully implicitly")
-    dt_s: float = _f(0.1, "(initial) time step [s]", min=0.0, min_open=True)
-    adaptive: bool = _f(True, "adaptive time step (TS types that support it)")
+    dt_s: float = _f(0.1, "time step (initial step when adaptive) [s]", min=0.0, min_open=True)
+    adaptive: bool = _f(True, "adaptive time step (scheme 'ts' only)")
     rtol: float = _f(1e-3, "relative local error tolerance of the adaptive step", min=0.0,
                      min_open=True)
     atol: float = _f(1e-3, "absolute local error tolerance of the adaptive step", min=0.0,
@@ -135,9 +137,138 @@ class EPConfig:
 # --------------------------------------------------------------------------------------------
 # Mechanics (paper Sec. 2.3, 4.1-4.5) -- owned by parallel_gut/mechanics.py and friends
 @dataclass
+class ZoneMaterial:
+    """Neo-Hookean matrix + four fibre families (paper eq. consti), healthy values (Table 3)."""
+    mu_kPa: float = _f(2.5, "isotropic stiffness mu of Psi_iso = mu (I1 - 3) [kPa]", min=0.0,
+                       min_open=True)
+    k1_l_kPa: float = _f(5.14, "longitudinal SMC fibres l: stiffness k1^l [kPa]", min=0.0)
+    k2_l: float = _f(1.19, "longitudinal SMC fibres l: exponent k2^l [-]", min=0.0, min_open=True)
+    k1_c_kPa: float = _f(0.78, "circumferential SMC fibres c: stiffness k1^c [kPa]", min=0.0)
+    k2_c: float = _f(0.02, "circumferential SMC fibres c: exponent k2^c [-]", min=0.0,
+                     min_open=True)
+    k1_d_kPa: float = _f(3.65, "submucosal collagen d1, d2: stiffness k1^d [kPa]", min=0.0)
+    k2_d: float = _f(0.31, "submucosal collagen d1, d2: exponent k2^d (printed 'k2^c' in the "
+                     "table's last row, a typo) [-]", min=0.0, min_open=True)
+
+
+def _zone_material(name: str, table: str, mu, k1_l, k2_l, k1_c, k2_c, k1_d, k2_d):
+    """A ZoneMaterial subclass whose defaults are one column of the paper's tables, so that
+    a TOML file that overrides one value of a zone keeps that zone's other values."""
+    values = dict(mu_kPa=mu, k1_l_kPa=k1_l, k2_l=k2_l, k1_c_kPa=k1_c, k2_c=k2_c,
+                  k1_d_kPa=k1_d, k2_d=k2_d)
+    fields_ = []
+    for f in dataclasses.fields(ZoneMaterial):
+        meta = dict(f.metadata)
+        fields_.append((f.name, float, _f(values[f.name], meta["doc"], min=meta["min"],
+                                          min_open=meta["min_open"])))
+    cls = dataclasses.make_dataclass(name, fields_, bases=(ZoneMaterial,))
+    cls.__doc__ = f"Material of the {name[:-8].lower()} zone ({table})."
+    cls.__module__ = __name__
+    return cls
+
+
+HealthyMaterial = _zone_material("HealthyMaterial", "Tables 3 and 4", 2.5, 5.14, 1.19, 0.78,
+                                 0.02, 3.65, 0.31)
+PreStrangulationMaterial = _zone_material("PreStrangulationMaterial", "Table 3", 2.7, 6.0, 2.0,
+                                          0.8, 0.03, 3.66, 0.33)
+StrangulationMaterial = _zone_material("StrangulationMaterial", "Table 3", 3.0, 7.0, 2.1, 0.9,
+                                       0.04, 4.0, 0.35)
+AdhesionMaterial = _zone_material("AdhesionMaterial", "Table 4", 3.1, 7.0, 2.1, 0.8, 0.04, 4.0,
+                                  0.35)
+
+
+@dataclass
+class MaterialTable:
+    healthy: HealthyMaterial = _f(HealthyMaterial(), "healthy wall (Tables 3, 4)")
+    pre_strangulation: PreStrangulationMaterial = _f(PreStrangulationMaterial(),
+                                                     "pre-strangulation zone (Table 3)")
+    strangulation: StrangulationMaterial = _f(StrangulationMaterial(),
+                                              "strangulation zone (Table 3)")
+    adhesion: AdhesionMaterial = _f(AdhesionMaterial(), "adhesion region (Table 4)")
+
+
+@dataclass
+class RobinConfig:
+    """Mesentery springs P N + eta(r, s) F^-T u = 0 on Gamma (paper eqs. robequ, eta; Table 2)
+    and adhesion springs eta_a F^-T (u - u_ref), u_ref = 0, on the adhesion zone."""
+    enabled: bool = _f(True, "distributed mesentery springs eta(r, s) on the outer surface")
+    eta_max_kPa_cm: float = _f(0.3, "eta_max [kPa/cm]", min=0.0)
+    eta_min_kPa_cm: float = _f(0.1, "eta_min [kPa/cm]", min=0.0)
+    sigma_rad: float = _f(math.pi / 3, "width sigma of the azimuthal Gaussian G(theta) [rad]",
+                          min=0.0, min_open=True)
+    beta: float = _f(0.5, "stiffness gradient along s: factor 1 + beta |s - s_min|/|s_max - "
+                     "s_min| [-]")
+    gamma: float = _f(0.2, "radial decay exp(-gamma (r - R)/R) [-]")
+    theta0_rad: float = _f(0.0, "preferred azimuth theta0 [rad]; theta is measured around the "
+                           "centreline tangent from +z (the normal of the U's plane)")
+    R_cm: float = _f(0.0, "mean radius of influence R [cm]; <= 0: the tube's outer radius "
+                     "(half the width for a slab); the paper gives no value")
+    on_contact_surfaces: bool = _f(False, "also put the mesentery springs on the contact "
+                                   "strips Gamma_c1, Gamma_c2 (the paper's Gamma excludes them)")
+    eta_adhesion_kPa_cm: float = _f(0.9, "adhesion stiffness eta_a on the outer wall (incl. "
+                                    "contact strips) of adhesion-zone cells [kPa/cm]", min=0.0)
+
+
+@dataclass
+class ActivationConfig:
+    """Active strain F_a = I + gamma_l l(x)l + gamma_c c(x)c + gamma_n n(x)n (docs/model.md)."""
+    beta_l: float = _f(0.1, "longitudinal coupling: gamma_l = -beta_l <u_s - u_th>_+ [-] "
+                       "(choice, to be calibrated)", min=0.0)
+    beta_c: float = _f(0.25, "circumferential coupling: gamma_c = -beta_c <u_s - u_th>_+ [-] "
+                       "(choice, to be calibrated)", min=0.0)
+    threshold: float = _f(0.1, "SMC potential u_th below which the muscle is relaxed [-]")
+    max_shortening: float = _f(0.5, "cap on -gamma_j, keeps F_a invertible [-]", min=0.0,
+                               max=0.9)
+    isochoric: bool = _f(True, "radial term gamma_n = 1/((1+gamma_l)(1+gamma_c)) - 1 so that "
+                         "det F_a = 1 (the incompressible wall can then shorten stress-free)")
+    relaxation_time_s: float = _f(0.0, "first-order lag tau dgamma/dt = gamma* - gamma; 0 = "
+                                  "gamma follows u_s instantly [s]", min=0.0)
+
+
+@dataclass
+class PrescribedActivation:
+    """A prescribed SMC potential (scenes without EP): u_s = amplitude * ramp(t) * window(s)."""
+    amplitude: float = _f(1.0, "peak SMC potential u_s [-]")
+    ramp_time_s: float = _f(1.0, "u_s rises linearly from 0 to the amplitude over this time [s]",
+                            min=0.0, min_open=True)
+    s_start_cm: float = _f(0.0, "start of the activated band along s [cm]", min=0.0)
+    s_end_cm: float = _f(1e9, "end of the activated band along s [cm] (default: everywhere)",
+                         min=0.0)
+    edge_cm: float = _f(0.5, "width of the smooth (cosine) edges of the band [cm]", min=0.0)
+
+
+@dataclass
+class IncrementConfig:
+    """Load/activation increments between two equilibria, cut back on SNES divergence."""
+    initial_fraction: float = _f(1.0, "first increment as a fraction of the whole step [-]",
+                                 min=0.0, min_open=True, max=1.0)
+    growth: float = _f(2.0, "factor the increment regrows by after a converged increment [-]",
+                       min=1.0)
+    max_cutbacks: int = _f(8, "halvings allowed within one step before giving up", min=0)
+
+
+@dataclass
 class MechanicsConfig:
     element: str = _f("P1-P1", "u-p element pair: 'P1-P1' (stabilised) or 'P2-P1' (Taylor-Hood)",
                       choices=("P1-P1", "P2-P1"))
+    linear_solver: str = _f("fieldsplit", "default linear solver (PETSc options -mech_* "
+                            "override it): 'fieldsplit' (Schur complement, GAMG with rigid-body "
+                            "modes on u, pressure mass on S) or 'direct' (MUMPS LU)",
+                            choices=("fieldsplit", "direct"))
+    zeta_factor: float = _f(0.1, "P1-P1 pressure stabilisation zeta = zeta_factor h^2 / mu "
+                            "(h: cell diameter) [-]", min=0.0)
+    quadrature_degree: int = _f(0, "quadrature degree of the mechanics forms; 0 = 2 (P1-P1) or "
+                                "4 (P2-P1)", min=0)
+    omega_deg: float = _f(35.0, "angle of the collagen families d1, d2 from c, in the l-c "
+                          "plane [deg] (choice: submucosal collagen at ~50-60 deg from l)",
+                          min=0.0, max=90.0)
+    material: MaterialTable = _f(MaterialTable(), "zone-wise material (Tables 3, 4)")
+    robin: RobinConfig = _f(RobinConfig(), "mesentery and adhesion springs")
+    activation: ActivationConfig = _f(ActivationConfig(), "active-strain law")
+    prescribed: PrescribedActivation = _f(PrescribedActivation(), "prescribed u_s (no EP)")
+    lumen_pressure_kPa: float = _f(0.0, "follower pressure on the lumen, positive inflates [kPa]")
+    fixed_ends: bool = _f(True, "clamp the end faces Gamma_D1, Gamma_D2 (u = 0)")
+    increments: IncrementConfig = _f(IncrementConfig(), "increments and cut-backs")
 
 
 # --------------------------------------------------------------------------------------------

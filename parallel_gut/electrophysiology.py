@@ -17,13 +17,15 @@ at the nodes ("interpolated reaction"): M dU/dt + K U = M R(U). Every time integ
 solves this same ODE system, so they converge to the same discrete solution and can be
 compared on equal terms:
 
-* PETSc TS, ``arkimex`` (default): diffusion implicit, reaction explicit. ARKIMEX adds the
+* Strang splitting (``ep.scheme = "strang"``, the default): half a step of nodal RK4
+  reaction, one Crank-Nicolson step of a PETSc TS for the diffusion (its linear operator set
+  up once per step size), half a step of reaction. ``bench ep-work-precision`` measured it
+  the cheapest at 1 % activation-time error (docs/ep.md has the figures).
+* PETSc TS, ``arkimex`` (``ep.scheme = "ts"``): diffusion implicit, reaction explicit. ARKIMEX adds the
   explicit part to the state as if the mass matrix were the identity, which the nodal
   reaction R is; its Jacobian shift*M + K is a constant linear operator.
 * PETSc TS, any implicit type (``beuler``, ``cn``, ``theta``, ``bdf``...): the whole system
   implicit, Newton Jacobian shift*M + K - M diag(dR/dU).
-* Strang splitting (``ep.scheme = "strang"``): half a step of nodal RK4 reaction, a
-  Crank-Nicolson diffusion step with a matrix set up once, half a step of reaction.
 """
 from __future__ import annotations
 
@@ -70,6 +72,9 @@ class Electrophysiology:
         else:
             self.c_s, self.c_i = cfg.smc.gap_junction_1_s, -cfg.icc.gap_junction_1_s
         self.source = source  # optional callable (t) -> (n_owned, 4), e.g. manufactured sources
+        # I_stim is piecewise constant in time; integrators set this flag per interval between
+        # its switching times, so that a step ending exactly at a switch sees one value.
+        self.stimulus_on: bool | None = None
 
         # Zone factor on the diffusivities, cell-wise (DG0).
         Q0 = compat.function_space(mesh, "DG", 0)
@@ -114,7 +119,10 @@ class Electrophysiology:
         R[:, 2] = icc.k * ui * (ui - icc.a) * (1.0 - ui) - vi + self.c_i * (us - ui)
         R[:, 3] = self.eps_icc * (icc.lam * (ui - icc.beta) - vi)
         st = c.stimulus
-        if st.amplitude and st.start_s <= t < st.start_s + st.duration_s:
+        on = self.stimulus_on
+        if on is None:
+            on = st.start_s <= t < st.start_s + st.duration_s
+        if st.amplitude and on:
             R[self.stimulated, 2] += st.amplitude
         if self.source is not None:
             R += self.source(t)
@@ -196,7 +204,10 @@ class ActivationRecorder:
 
 
 class _Integrator:
-    """Shared bookkeeping: state vector, time, step counters, post-step recorders."""
+    """Shared bookkeeping: state vector, time, step counters, post-step recorders.
+
+    ``advance(t_end)`` stops at the stimulus switching times on its way, so that no step
+    straddles a discontinuity of I_stim (which would cost every scheme an order)."""
 
     def __init__(self, ep: Electrophysiology):
         self.ep = ep
@@ -205,23 +216,65 @@ class _Integrator:
         self.t = 0.0
         self.steps = 0
         self.wall_s = 0.0
-        self.recorders = [ActivationRecorder(ep)]
-        self.activation = self.recorders[0]
+        self.activation = ActivationRecorder(ep)
         self.activation.update(0.0, ep.owned(self.x)[:, 0])
+        st = ep.cfg.stimulus
+        self.breakpoints = sorted({st.start_s, st.start_s + st.duration_s}) if st.amplitude else []
 
     def _post_step(self, t: float) -> None:
         self.steps += 1
-        us = self.ep.owned(self.x)[:, 0]
-        for rec in self.recorders:
-            rec.update(t, us)
+        self.activation.update(t, self.ep.owned(self.x)[:, 0])
 
     def sync(self) -> None:
         """Copy the integrator's state into ``ep.state`` (with ghosts)."""
         self.ep.set_state(self.ep.owned(self.x))
 
-    def load(self) -> None:
-        """Take ``ep.state`` as the integrator's state (after a restart or a reset)."""
+    def load(self, t: float) -> None:
+        """Take ``ep.state`` at time ``t`` as the integrator's state (restart, reset)."""
         self.x.array[:] = self.ep.owned(self.ep.state.x.array).ravel()
+        self.t = t
+
+    def advance(self, t_end: float) -> None:
+        """Integrate to ``t_end`` exactly."""
+        start = _time.perf_counter()
+        st = self.ep.cfg.stimulus
+        for stop in [b for b in self.breakpoints if self.t + 1e-12 < b < t_end] + [t_end]:
+            if stop > self.t + 1e-12:
+                middle = 0.5 * (self.t + stop)
+                self.ep.stimulus_on = st.start_s <= middle < st.start_s + st.duration_s
+                self._advance_to(stop)
+        self.wall_s += _time.perf_counter() - start
+
+
+class _LinearPart:
+    """F = M xdot + K x and its Jacobian shift*M + K, rebuilt only when the shift changes."""
+
+    def __init__(self, ep: Electrophysiology):
+        self.M, self.K = ep.M, ep.K
+        self.J = ep.M.duplicate(copy=True)
+        self._shift = None
+
+    def ifunction(self, ts, t, x, xdot, f):
+        self.M.mult(xdot, f)
+        self.K.multAdd(x, f, f)
+
+    def ijacobian(self, ts, t, x, xdot, shift, A, P):
+        if shift != self._shift:
+            same = PETSc.Mat.Structure.SAME_NONZERO_PATTERN
+            self.K.copy(A, structure=same)
+            A.axpy(shift, self.M, structure=same)
+            self._shift = shift
+        return True
+
+
+def _make_ts(comm, prefix: str, dt: float) -> PETSc.TS:
+    ts = PETSc.TS().create(comm)
+    ts.setOptionsPrefix(prefix)
+    ts.setTimeStep(dt)
+    ts.setTime(0.0)
+    ts.setMaxSteps(10**9)
+    ts.setExactFinalTime(PETSc.TS.ExactFinalTime.MATCHSTEP)
+    return ts
 
 
 class TSIntegrator(_Integrator):
@@ -230,35 +283,31 @@ class TSIntegrator(_Integrator):
     def __init__(self, ep: Electrophysiology, prefix: str = "ep_"):
         super().__init__(ep)
         cfg = ep.cfg
-        comm = ep.domain.comm
         opts = PETSc.Options()
         _set_default(opts, f"{prefix}ts_type", cfg.ts_type)
-        _set_default(opts, f"{prefix}ts_arkimex_type", "l2")  # see docs: M != I needs l2/ars122
+        _set_default(opts, f"{prefix}ts_arkimex_type", "l2")  # M != I needs l2/ars122 (docs)
         _set_default(opts, f"{prefix}ts_adapt_type", "basic" if cfg.adaptive else "none")
         _set_default(opts, f"{prefix}ts_rtol", cfg.rtol)
         _set_default(opts, f"{prefix}ts_atol", cfg.atol)
         _set_default(opts, f"{prefix}ts_max_snes_failures", -1)
         _set_default(opts, f"{prefix}ts_max_reject", 50)
-        self.ts = ts = PETSc.TS().create(comm)
-        ts.setOptionsPrefix(prefix)
-        ts.setTimeStep(cfg.dt_s)
-        ts.setTime(0.0)
-        ts.setMaxSteps(10**9)
-        ts.setExactFinalTime(PETSc.TS.ExactFinalTime.MATCHSTEP)
+        _set_default(opts, f"{prefix}ksp_rtol", 1e-10)
+        self.adaptive = opts.getString(f"{prefix}ts_adapt_type") != "none"
+        self.dt = cfg.dt_s
+        self.ts = ts = _make_ts(ep.domain.comm, prefix, cfg.dt_s)
         ts.setFromOptions()
         self.ts_type = ts.getType()
         if self.ts_type in EXPLICIT_TS_TYPES:
             raise ValueError(f"-{prefix}ts_type {self.ts_type}: explicit types cannot carry "
                              "the stiff diffusion; use arkimex or an implicit type")
-        self.imex = self.ts_type == PETSc.TS.Type.ARKIMEX
-        self.J = ep.M.duplicate(copy=True)
-        self._shift = None
-        ksp = ts.getSNES().getKSP()
-        if self.imex:
+        if self.ts_type == PETSc.TS.Type.ARKIMEX:
+            # Diffusion implicit (a constant SPD operator), reaction explicit.
             _set_default(opts, f"{prefix}ksp_type", "cg")
+            linear = _LinearPart(ep)
+            self.J = linear.J
             ts.setProblemType(PETSc.TS.ProblemType.LINEAR)
-            ts.setIFunction(self._ifunction_linear, self.x.duplicate())
-            ts.setIJacobian(self._ijacobian_linear, self.J, self.J)
+            ts.setIFunction(linear.ifunction, self.x.duplicate())
+            ts.setIJacobian(linear.ijacobian, self.J, self.J)
             ts.setRHSFunction(self._rhs_reaction, self.x.duplicate())
         else:
             # Jacobian M (shift I - dR/dU) + K: M times a block-diagonal matrix, whose
@@ -267,31 +316,17 @@ class TSIntegrator(_Integrator):
             self._fill_blocks(np.broadcast_to(np.eye(4), (ep.n_owned, 4, 4)))
             self._MB = ep.M.matMult(self._block)
             self.J = self._MB.duplicate(copy=True)
+            self._tmp = self.x.duplicate()
             ts.setProblemType(PETSc.TS.ProblemType.NONLINEAR)
             ts.setIFunction(self._ifunction_full, self.x.duplicate())
             ts.setIJacobian(self._ijacobian_full, self.J, self.J)
-        _set_default(opts, f"{prefix}ksp_rtol", 1e-10)
-        ksp.setFromOptions()
         ts.setFromOptions()
         ts.setPostStep(lambda ts_: self._post_step(ts_.getTime()))
-        self._tmp = self.x.duplicate()
-
-    # IMEX: F = M xdot + K x (linear), G = R(x) nodal (identity-mass form, as ARKIMEX wants)
-    def _ifunction_linear(self, ts, t, x, xdot, f):
-        self.ep.M.mult(xdot, f)
-        self.ep.K.multAdd(x, f, f)
-
-    def _ijacobian_linear(self, ts, t, x, xdot, shift, A, P):
-        if shift != self._shift:  # constant operator: rebuild only when the step changes
-            self.ep.K.copy(A, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
-            A.axpy(shift, self.ep.M, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
-            self._shift = shift
-        return True
 
     def _rhs_reaction(self, ts, t, x, g):
+        # Identity-mass form, as ARKIMEX adds G to the state: M dU/dt + K U = M R(U).
         g.array[:] = self.ep.reaction(t, self.ep.owned(x)).ravel()
 
-    # Fully implicit: F = M (xdot - R(x)) + K x
     def _ifunction_full(self, ts, t, x, xdot, f):
         self._tmp.array[:] = xdot.array_r - self.ep.reaction(t, self.ep.owned(x)).ravel()
         self.ep.M.mult(self._tmp, f)
@@ -309,6 +344,11 @@ class TSIntegrator(_Integrator):
         B.setUp()
         return B
 
+    def _fill_blocks(self, blocks: np.ndarray) -> None:
+        idx = np.arange(len(blocks) + 1, dtype=PETSc.IntType)
+        self._block.setValuesBlockedLocalCSR(idx, idx[:-1], np.ascontiguousarray(blocks).reshape(-1))
+        self._block.assemble()
+
     def _ijacobian_full(self, ts, t, x, xdot, shift, A, P):
         ep = self.ep
         blocks = -ep.reaction_jacobian(ep.owned(x))
@@ -319,27 +359,21 @@ class TSIntegrator(_Integrator):
         A.axpy(1.0, ep.K, structure=PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
         return True
 
-    def _fill_blocks(self, blocks: np.ndarray) -> None:
-        idx = np.arange(len(blocks) + 1, dtype=PETSc.IntType)
-        self._block.setValuesBlockedLocalCSR(idx, idx[:-1], np.ascontiguousarray(blocks).reshape(-1))
-        self._block.assemble()
+    def load(self, t: float) -> None:
+        super().load(t)
+        self.ts.setTime(t)
 
-    def advance(self, t_end: float) -> None:
-        """Integrate to ``t_end`` exactly (the last step is shortened to land on it)."""
-        if t_end <= self.t + 1e-12:
-            return
-        start = _time.perf_counter()
+    def _advance_to(self, t_end: float) -> None:
         self.ts.setMaxTime(t_end)
         self.ts.solve(self.x)
-        if not self.ep.cfg.adaptive:
+        if not self.adaptive:
             # MATCHSTEP shortens the last step to land on t_end and keeps it: restore.
-            self.ts.setTimeStep(self.ep.cfg.dt_s)
+            self.ts.setTimeStep(self.dt)
         reason = self.ts.getConvergedReason()
         if reason < 0:
             raise RuntimeError(f"EP time integration failed at t = {self.ts.getTime():.4g} s "
                                f"(TS converged reason {reason})")
         self.t = self.ts.getTime()
-        self.wall_s += _time.perf_counter() - start
 
     def stats(self) -> dict:
         return {"scheme": self.ts_type, "steps": self.steps,
@@ -349,34 +383,26 @@ class TSIntegrator(_Integrator):
 
 
 class StrangIntegrator(_Integrator):
-    """Strang splitting: R(dt/2) [nodal RK4] . D(dt) [Crank-Nicolson] . R(dt/2)."""
+    """Strang splitting R(dt/2) . D(dt) . R(dt/2): nodal RK4 for the reaction, one step of a
+    PETSc TS (Crank-Nicolson by default, ``-ep_split_ts_type``) for the diffusion, whose
+    linear operator shift*M + K is set up once per step size."""
 
     def __init__(self, ep: Electrophysiology, prefix: str = "ep_split_"):
         super().__init__(ep)
         self.dt = ep.cfg.dt_s
         opts = PETSc.Options()
+        _set_default(opts, f"{prefix}ts_type", "cn")
+        _set_default(opts, f"{prefix}ts_adapt_type", "none")
         _set_default(opts, f"{prefix}ksp_type", "cg")
-        _set_default(opts, f"{prefix}pc_type", "bjacobi")
         _set_default(opts, f"{prefix}ksp_rtol", 1e-10)
-        self.ksp = PETSc.KSP().create(ep.domain.comm)
-        self.ksp.setOptionsPrefix(prefix)
-        self._dt_matrix = None
-        self.A = ep.M.duplicate(copy=True)
-        self.B = ep.M.duplicate(copy=True)
-        self.ksp.setOperators(self.A)
-        self.ksp.setFromOptions()
-        self._rhs = self.x.duplicate()
+        self.ts = ts = _make_ts(ep.domain.comm, prefix, self.dt)
+        linear = _LinearPart(ep)
+        ts.setProblemType(PETSc.TS.ProblemType.LINEAR)
+        ts.setIFunction(linear.ifunction, self.x.duplicate())
+        ts.setIJacobian(linear.ijacobian, linear.J, linear.J)
+        ts.setFromOptions()
+        self.diffusion_ts_type = ts.getType()
         self.linear_its = 0
-
-    def _operators(self, dt):
-        if dt != self._dt_matrix:
-            same = PETSc.Mat.Structure.SAME_NONZERO_PATTERN
-            self.ep.M.copy(self.A, structure=same)
-            self.A.axpy(0.5 * dt, self.ep.K, structure=same)
-            self.ep.M.copy(self.B, structure=same)
-            self.B.axpy(-0.5 * dt, self.ep.K, structure=same)
-            self.ksp.setOperators(self.A)
-            self._dt_matrix = dt
 
     def _react(self, t, U, h):
         R = self.ep.reaction
@@ -388,31 +414,34 @@ class StrangIntegrator(_Integrator):
 
     def step(self, dt: float) -> None:
         ep = self.ep
-        U = ep.owned(self.x).copy()
-        U = self._react(self.t, U, 0.5 * dt)
-        self._operators(dt)
-        self.x.array[:] = U.ravel()
-        self.B.mult(self.x, self._rhs)
-        self.ksp.solve(self._rhs, self.x)
-        self.linear_its += self.ksp.getIterationNumber()
-        U = self._react(self.t + 0.5 * dt, ep.owned(self.x).copy(), 0.5 * dt)
-        self.x.array[:] = U.ravel()
+        self.x.array[:] = self._react(self.t, ep.owned(self.x).copy(), 0.5 * dt).ravel()
+        self.ts.setTime(self.t)
+        self.ts.setTimeStep(dt)
+        self.ts.setMaxTime(self.t + dt)
+        self.ts.setStepNumber(0)
+        self.ts.solve(self.x)
+        if self.ts.getConvergedReason() < 0:
+            raise RuntimeError(f"EP diffusion step failed at t = {self.t:.4g} s")
+        self.linear_its += self.ts.getKSPIterations()
+        self.x.array[:] = self._react(self.t + 0.5 * dt, ep.owned(self.x).copy(), 0.5 * dt).ravel()
         self.t += dt
         self._post_step(self.t)
 
-    def advance(self, t_end: float) -> None:
-        start = _time.perf_counter()
+    def _advance_to(self, t_end: float) -> None:
         while self.t < t_end - 1e-12:
-            self.step(min(self.dt, t_end - self.t))
-        self.wall_s += _time.perf_counter() - start
+            # a last step shorter than dt/1000 would be a round-off artefact: stretch instead
+            dt = t_end - self.t if t_end - self.t < 1.001 * self.dt else self.dt
+            self.step(dt)
 
     def stats(self) -> dict:
-        return {"scheme": "strang", "steps": self.steps, "rejected": 0, "nonlinear_its": 0,
+        return {"scheme": "strang", "diffusion_ts_type": self.diffusion_ts_type,
+                "steps": self.steps, "rejected": 0, "nonlinear_its": 0,
                 "linear_its": self.linear_its, "wall_s": self.wall_s}
 
 
 def make_integrator(ep: Electrophysiology):
-    """The time integrator chosen by ``ep.scheme`` (and, for TS, by ``-ep_ts_type``)."""
-    if ep.cfg.scheme == "strang":
+    """The time integrator chosen by ``ep.scheme``; an ``-ep_ts_type`` given on the command
+    line selects the monolithic TS scheme of that type even when the default is splitting."""
+    if ep.cfg.scheme == "strang" and not PETSc.Options().hasName("ep_ts_type"):
         return StrangIntegrator(ep)
     return TSIntegrator(ep)

@@ -284,7 +284,7 @@ def _slab(cfg: GeometryConfig, comm) -> Domain:
     s = cfg.slab
     mesh = dmesh.create_box(comm, [np.zeros(3), np.array([s.length_cm, s.width_cm, s.width_cm])],
                             [s.cells_along, s.cells_across, s.cells_across],
-                            dmesh.CellType.tetrahedron, dmesh.GhostMode.shared_facet)
+                            dmesh.CellType.tetrahedron, ghost_mode=dmesh.GhostMode.shared_facet)
     line = cl.straight(s.length_cm, 0.5 * s.width_cm, 0.5 * s.width_cm)
     tdim = mesh.topology.dim
     eps = 1e-10 * s.length_cm

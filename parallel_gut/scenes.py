@@ -65,8 +65,11 @@ def _nodal_at_probes(ep: Electrophysiology, probes: PointProbes, nodal: np.ndarr
 
 def run(cfg: Config, out_dir, comm=MPI.COMM_WORLD) -> dict:
     """Run the scene ``cfg``, write its outputs to ``out_dir``, return its summary."""
-    timer = PhaseTimer(comm)
     physics = set(cfg.scene.physics)
+    if "hertz" in physics:  # the contact benchmark is a scene of its own (2-D, two bodies)
+        from . import hertz
+        return hertz.run(cfg, out_dir, comm)
+    timer = PhaseTimer(comm)
 
     with timer("geometry"):
         domain = geometry.build(cfg.geometry, comm)

@@ -1,0 +1,36 @@
+"""Shared by the benchmarks: output folder, JSON with provenance, figures."""
+from __future__ import annotations
+
+import platform
+import time
+from pathlib import Path
+
+from .. import compat
+from ..output import write_json
+
+
+def prepare(out_dir, comm) -> Path:
+    out = Path(out_dir)
+    if comm.rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+    comm.barrier()
+    return out
+
+
+def save(out: Path, name: str, data: dict, comm, figure=None) -> dict:
+    """Write NAME.json (with versions, ranks, host) and NAME.png (if ``figure``) on rank 0."""
+    data = {"benchmark": name, "ranks": comm.size, "versions": compat.versions(),
+            "host": platform.node(), "date": time.strftime("%Y-%m-%d %H:%M:%S"), **data}
+    if comm.rank == 0:
+        write_json(out / f"{name}.json", data)
+        if figure is not None:
+            figure.savefig(out / f"{name}.png", dpi=120, bbox_inches="tight")
+        print(f"wrote {out / (name + '.json')}" + (f" and {name}.png" if figure else ""), flush=True)
+    return data
+
+
+def pyplot():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt

@@ -1,0 +1,81 @@
+"""Configuration and command line: bad input gives one clear line, exit 2, and no output."""
+import json
+
+import pytest
+
+from parallel_gut import config
+from parallel_gut.cli import split_petsc_args
+
+BAD = [
+    (["no-such-scene"], "unknown scene 'no-such-scene'"),
+    (["missing.toml"], "missing.toml: no such file"),
+    (["ep-cable", "--set", "ep.dt_s=-1"], "ep.dt_s: must be > 0"),
+    (["ep-cable", "--set", "ep.dt_s=fast"], "ep.dt_s: expected a number"),
+    (["ep-cable", "--set", "ep.no_such_key=1"], "ep.no_such_key: unknown key"),
+    (["ep-cable", "--set", "ep.scheme=rk4"], "ep.scheme: 'rk4' is not one of"),
+    (["ep-cable", "--set", "geometry.slab.cells_along=2.5"], "expected an integer"),
+    (["ep-cable", "--set", "geometry.tube.wall_thickness_cm=2"], "must be < outer_radius_cm"),
+]
+
+
+@pytest.mark.parametrize("args,message", BAD)
+def test_bad_input_one_line_exit_2(cli, tmp_path, args, message):
+    result = cli(*args, "--out", str(tmp_path / "out"))
+    assert result.returncode == 2, result.stderr
+    lines = [ln for ln in result.stderr.splitlines() if ln.strip() and "INFO" not in ln]
+    assert lines == [lines[0]] and lines[0].startswith("error: ") and message in lines[0], lines
+    assert "Traceback" not in result.stderr
+    assert not (tmp_path / "out").exists() and not (tmp_path / "out.partial").exists()
+
+
+def test_bad_toml_file(cli, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[ep\ndt_s = 1\n")
+    result = cli(str(bad))
+    assert result.returncode == 2 and "invalid TOML" in result.stderr
+
+
+def test_bad_input_on_two_ranks_exits_2_without_hang(cli, tmp_path):
+    (tmp_path / "keep").mkdir()
+    (tmp_path / "keep" / "summary.json").write_text("{}")
+    result = cli("ep-cable", "--set", "time.end_time_s=0", "--out", str(tmp_path / "keep"),
+                 ranks=2, timeout=120)
+    assert result.returncode == 2
+    errors = [ln for ln in result.stderr.splitlines() if ln.startswith("error: ")]
+    assert len(errors) == 1 and "time.end_time_s" in errors[0]
+    # an earlier run's output is untouched
+    assert (tmp_path / "keep" / "summary.json").read_text() == "{}"
+
+
+def test_user_toml_overrides_base_scene(tmp_path):
+    path = tmp_path / "mine.toml"
+    path.write_text('[scene]\nbase = "ep-cable"\nname = "mine"\n[ep]\ndt_s = 0.05\n')
+    cfg = config.load(str(path), ["time.end_time_s=3"])
+    base = config.load("ep-cable")
+    assert cfg.scene.name == "mine" and cfg.ep.dt_s == 0.05 and cfg.time.end_time_s == 3.0
+    assert cfg.geometry == base.geometry and cfg.output == base.output
+
+
+def test_scenes_listed_with_descriptions(cli):
+    result = cli("scenes")
+    assert result.returncode == 0
+    names = {line.split()[0] for line in result.stdout.splitlines() if line.strip()}
+    assert names == set(config.builtin_scenes())
+    assert all(len(line.split()) > 2 for line in result.stdout.splitlines() if line.strip())
+
+
+def test_petsc_options_are_split_from_ours():
+    ours, petsc = split_petsc_args(["ep-cable", "-ep_ts_type", "beuler", "--set", "a.b=-1",
+                                    "-snes_monitor", "-ksp_rtol", "1e-9", "--out", "d"])
+    assert ours == ["ep-cable", "--set", "a.b=-1", "--out", "d"]
+    assert petsc == ["-ep_ts_type", "beuler", "-snes_monitor", "-ksp_rtol", "1e-9"]
+
+
+def test_petsc_option_changes_the_scheme(cli, tmp_path):
+    out = tmp_path / "o"
+    result = cli("ep-cable", "--set", "time.end_time_s=0.5", "--out", str(out),
+                 "-ep_ts_type", "beuler", "-ep_ts_adapt_type", "none")
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["results"]["ep"]["scheme"] == "beuler"
+    assert summary["results"]["ep"]["steps"] == 5          # fixed dt 0.1 s over 0.5 s

@@ -1,0 +1,101 @@
+"""Electrophysiology: spatial and temporal convergence, rank independence, slow waves."""
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from parallel_gut import analysis, config, geometry, verification
+from parallel_gut.electrophysiology import Electrophysiology, make_integrator
+from parallel_gut.probes import PointProbes
+
+
+def test_spatial_rate_p1_manufactured_solution():
+    """Backward Euler is exact in time for the linear-in-time manufactured solution, so the
+    error is spatial: P1 gives L2 rate 2 (>= 1.9 between the two finest meshes)."""
+    results = [verification.ep_manufactured_error(n, MPI.COMM_SELF) for n in (4, 8, 16)]
+    h = [r["h"] for r in results]
+    for field in range(4):
+        rates = verification.rates(h, [r["errors"][field] for r in results])
+        assert rates[-1] >= 1.9, (field, rates)
+
+
+ORDERS = {"beuler": 1, "cn": 2, "arkimex": 2, "strang": 2}
+
+
+def test_temporal_rates_match_scheme_orders():
+    dts = [0.04, 0.02, 0.01]
+    errors = verification.ep_temporal_errors(list(ORDERS), dts, MPI.COMM_SELF)
+    for scheme, order in ORDERS.items():
+        rate = verification.rates(dts, errors[scheme])[-1]
+        assert abs(rate - order) <= 0.15, (scheme, rate, errors[scheme])
+
+
+def _cable_run(comm, scheme, end=6.0):
+    cfg = config.load("ep-cable", [f"ep.scheme={'strang' if scheme == 'strang' else 'ts'}",
+                                   "ep.adaptive=false", "ep.dt_s=0.05",
+                                   "geometry.slab.cells_along=40"])
+    domain = geometry.build(cfg.geometry, comm)
+    ep = Electrophysiology(domain, cfg.ep)
+    integrator = make_integrator(ep)
+    integrator.advance(end)
+    integrator.sync()
+    ep.update_outputs()
+    points = np.array([[s, 0.2, 0.2] for s in (0.5, 2.5, 5.0, 7.5, 9.5)])
+    values = PointProbes(domain.mesh, points, list("abcde")).evaluate(ep.smc_potential)[:, 0]
+    act = integrator.activation.times
+    local = np.array([np.nanmin(act), np.nanmax(act), ep.l2_norm_nodal(ep.owned(integrator.x)[:, 0])])
+    glob = np.array([comm.allreduce(local[0], op=MPI.MIN), comm.allreduce(local[1], op=MPI.MAX),
+                     local[2]])
+    return values, glob
+
+
+@pytest.mark.mpi(min_size=2)
+@pytest.mark.parametrize("scheme", ["arkimex", "strang"])
+def test_one_and_two_ranks_agree(scheme):
+    serial_values, serial_glob = _cable_run(MPI.COMM_SELF, scheme)
+    values, glob = _cable_run(MPI.COMM_WORLD, scheme)
+    assert np.all(np.isfinite(values))
+    assert np.allclose(values, serial_values, rtol=0, atol=1e-8)
+    assert np.allclose(glob, serial_glob, rtol=1e-8, atol=1e-8)
+
+
+def test_slow_wave_frequency_falls_along_the_tube(tmp_path):
+    """epsilon_i falls with s, so the ICC oscillates more slowly distally; the slow waves
+    on a healthy tube have a period that grows along s, within the 4-7 cycles/min of gut
+    slow waves."""
+    from parallel_gut import scenes
+    cfg = config.load("ep-tube", ["geometry.tube.mesh_size_cm=0.5",
+                                  "geometry.tube.contact_mesh_size_cm=0.5",
+                                  "time.end_time_s=70", "output.lumen_probes=6",
+                                  "output.fields=false"])
+    summary = scenes.run(cfg, tmp_path / "tube", MPI.COMM_SELF)
+    probes = summary["results"]["probes"]
+    s = np.array([p["s_cm"] for p in probes])
+    period = np.array([p["period_s"] for p in probes])
+    assert np.all(np.diff(s) > 0) and np.all(np.isfinite(period))
+    assert np.all(np.diff(period) >= -1e-3), period        # non-decreasing along s
+    assert period[-1] > 1.1 * period[0], period             # and clearly slower distally
+    assert np.all((60 / period > 3.5) & (60 / period < 7.5)), 60 / period
+    first = np.array([p["first_activation_s"] for p in probes])
+    assert np.all(np.diff(first) > 0), first                # waves travel distally
+
+
+def test_low_diffusivity_zone_delays_activation():
+    """A strangulation zone (D x 0.1) slows conduction: activation beyond it is later
+    than on the healthy cable, and unchanged before the zone's influence."""
+    def activation(zones, factor):
+        cfg = config.load("ep-cable", ["geometry.slab.cells_along=50", "ep.dt_s=0.05",
+                                       "ep.adaptive=false", "ep.scheme=strang"])
+        cfg.geometry.zones = zones
+        cfg.ep.diffusivity_factor["strangulation"] = factor
+        domain = geometry.build(cfg.geometry, MPI.COMM_SELF)
+        ep = Electrophysiology(domain, cfg.ep)
+        integ = make_integrator(ep)
+        integ.advance(12.0)
+        x = ep.V.tabulate_dof_coordinates()[: ep.n_owned, 0]
+        return x, integ.activation.times
+    zone = [config.Zone("strangulation", 4.0, 6.0)]
+    x, healthy = activation([], 1.0)
+    _, strangulated = activation(zone, 0.1)
+    beyond = x > 6.5
+    assert np.all(np.isfinite(strangulated))
+    assert np.mean(strangulated[beyond] - healthy[beyond]) > 0.05

@@ -1,0 +1,73 @@
+"""The U-tube: every tag present, areas and volumes equal to the exact ones within the
+faceting error of the mesh; the centreline frame is orthonormal and s is arc length."""
+import numpy as np
+import pytest
+import ufl
+from dolfinx import fem
+from mpi4py import MPI
+
+from parallel_gut import centreline, geometry
+from parallel_gut.config import GeometryConfig, TubeGeometry, Zone
+
+TUBE = TubeGeometry(mesh_size_cm=0.4, contact_mesh_size_cm=0.3)
+ZONES = [Zone("pre_strangulation", 2.0, 4.0), Zone("strangulation", 4.0, 5.5),
+         Zone("adhesion", 12.0, 13.0)]
+
+
+def exact_measures(t: TubeGeometry, line):
+    ro, ri = t.outer_radius_cm, t.outer_radius_cm - t.wall_thickness_cm
+    annulus = np.pi * (ro**2 - ri**2)
+    frac = 2 * t.contact_half_angle_deg / 360.0
+    contact = frac * 2 * np.pi * ro * t.limb_length_cm
+    # Pappus: lateral area of a swept circle = circumference x centreline length
+    outer = 2 * np.pi * ro * line.length - 2 * contact
+    zone_len = {"pre_strangulation": 2.0, "strangulation": 1.5, "adhesion": 1.0}
+    volumes = {k: annulus * v for k, v in zone_len.items()}
+    volumes["healthy"] = annulus * (line.length - sum(zone_len.values()))
+    areas = {"end_proximal": annulus, "end_distal": annulus, "contact_1": contact,
+             "contact_2": contact, "outer": outer, "lumen": 2 * np.pi * ri * line.length}
+    return areas, volumes
+
+
+@pytest.mark.mpi
+def test_u_tube_tags_areas_and_volumes():
+    comm = MPI.COMM_WORLD
+    cfg = GeometryConfig(tube=TUBE, zones=ZONES)
+    domain = geometry.build(cfg, comm, use_cache=False)  # the gmsh path, on every size
+    mesh = domain.mesh
+    areas, volumes = exact_measures(TUBE, domain.centreline)
+    ds = ufl.Measure("ds", domain=mesh, subdomain_data=domain.facet_tags)
+    dx = ufl.Measure("dx", domain=mesh, subdomain_data=domain.cell_tags)
+    one = fem.Constant(mesh, 1.0)
+    # Faceting: a chord polygon with edge h on a circle of radius R loses ~ h^2/(12 R^2)
+    # of the area; allow 2 % (the coarse mesh has h/R ~ 0.4).
+    for tag, name in geometry.FACET_NAMES.items():
+        area = comm.allreduce(fem.assemble_scalar(fem.form(one * ds(tag))), op=MPI.SUM)
+        assert area == pytest.approx(areas[name], rel=0.02), name
+    for kind, zone in geometry.ZONE_ID.items():
+        vol = comm.allreduce(fem.assemble_scalar(fem.form(one * dx(zone))), op=MPI.SUM)
+        assert vol == pytest.approx(volumes[kind], rel=0.02), kind
+    # Contact surfaces face each other: their normals point at the other limb.
+    n = ufl.FacetNormal(mesh)
+    ex = ufl.as_vector([1.0, 0.0, 0.0])
+    for tag, sign in ((geometry.CONTACT_1, 1.0), (geometry.CONTACT_2, -1.0)):
+        flux = comm.allreduce(fem.assemble_scalar(fem.form(ufl.dot(n, ex) * ds(tag))), op=MPI.SUM)
+        assert sign * flux > 0.8 * areas["contact_1"] * np.sin(np.deg2rad(60)) / np.deg2rad(60)
+
+
+def test_centreline_frame_and_arc_length():
+    line = centreline.u_tube(8.0, 2.6, 1.0)
+    assert line.length == pytest.approx(16.0 + np.pi * 1.0 + 0.6)
+    s = np.linspace(0, line.length, 301)
+    pts = line.point(s)
+    # s is arc length: chord lengths of a fine sampling add up to the length
+    assert np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)) == pytest.approx(line.length, rel=1e-4)
+    rng = np.random.default_rng(1)
+    offsets = rng.normal(size=(301, 3)) * 0.3
+    where = line.locate(pts + np.cross(line.locate(pts)["tangent"], offsets))
+    assert np.allclose(where["s"], s, atol=1e-9)
+    frame = np.stack([where["tangent"], where["radial"], where["circumferential"]], axis=1)
+    assert np.allclose(np.einsum("nij,nkj->nik", frame, frame), np.eye(3), atol=1e-12)
+    # theta = pi/2 points from each limb at the other
+    a = line.locate(np.array([[-1.3 + 0.5, 4.0, 0.0], [1.3 - 0.5, 4.0, 0.0]]))
+    assert np.allclose(a["theta"], np.pi / 2) and np.allclose(a["r"], 0.5)
