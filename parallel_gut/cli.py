@@ -1,6 +1,7 @@
 """Command line: ``python -m parallel_gut [run] [SCENE | FILE.toml] [--out DIR] [--set k=v]``.
 
-Other commands: ``scenes`` (list the built-in scenes), ``bench NAME [--out DIR]``.
+Other commands: ``scenes`` (list the built-in scenes), ``bench NAME [--out DIR]``,
+``report DIR... [--out FILE.md]`` (Markdown with plots and a comparison table).
 Single-dash options (``-ep_ts_type beuler``, ``-snes_monitor``, ``-log_view``) go to the PETSc
 options database, which is initialised with them before anything else is imported.
 
@@ -49,6 +50,9 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("name", help="benchmark name (see 'bench list')")
     bench.add_argument("--out", default=None, help="output directory (default results/bench)")
     bench.add_argument("--quick", action="store_true", help="smaller sizes, for a smoke run")
+    report = sub.add_parser("report", help="Markdown page with plots from run directories")
+    report.add_argument("runs", nargs="+", help="run directories (with summary.json)")
+    report.add_argument("--out", default="results/report.md", help="Markdown file to write")
     return p
 
 
@@ -70,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     from mpi4py import MPI
     comm = MPI.COMM_WORLD
 
-    commands = {"run", "scenes", "bench", "-h", "--help"}
+    commands = {"run", "scenes", "bench", "report", "-h", "--help"}
     if not ours or ours[0] not in commands:
         ours = ["run"] + ours
     try:
@@ -87,6 +91,11 @@ def main(argv: list[str] | None = None) -> int:
 
     from .geometry import GeometryError
     try:
+        if args.command == "report":
+            if comm.rank == 0:
+                from .report import write
+                print(f"wrote {write(args.runs, args.out)}")
+            return 0
         if args.command == "bench":
             from .bench import run_benchmark
             run_benchmark(args.name, args.out or "results/bench", comm, quick=args.quick)

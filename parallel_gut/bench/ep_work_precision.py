@@ -28,9 +28,9 @@ TARGET = 0.01
 # (label, TS type or 'strang', adaptive, list of dt or rtol)
 SCHEMES = [
     ("beuler", "beuler", False, [0.05, 0.025, 0.0125, 0.00625]),
-    ("cn", "cn", False, [0.2, 0.1, 0.05, 0.025]),
-    ("arkimex", "arkimex", False, [0.2, 0.1, 0.05, 0.025]),
-    ("arkimex-adaptive", "arkimex", True, [1e-2, 3e-3, 1e-3, 3e-4]),
+    ("cn", "cn", False, [0.4, 0.2, 0.1, 0.05]),
+    ("arkimex", "arkimex", False, [0.4, 0.2, 0.1, 0.05]),
+    ("arkimex-adaptive", "arkimex", True, [3e-2, 1e-2, 3e-3, 1e-3]),
     ("strang", "strang", False, [0.4, 0.2, 0.1, 0.05]),
 ]
 
@@ -116,12 +116,12 @@ def run(out_dir, comm, quick: bool = False) -> dict:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for ax, key, name in ((axes[0], "activation_rel_error", "activation time"),
                           (axes[1], "l2_rel_error", "u_s(T) L2")):
-        for label, *_ in SCHEMES:
+        for i, (label, *_) in enumerate(SCHEMES):
             for n_along, style in zip(meshes, ("o-", "s--")):
                 h = cfg.geometry.slab.length_cm / n_along
                 rows = [r for r in runs if r["label"] == label and r["h"] == h]
                 ax.loglog([r["wall_s"] for r in rows], [r[key] for r in rows], style,
-                          label=f"{label}, h={h:g}")
+                          color=f"C{i}", label=f"{label}, h={h:g}")
         ax.axhline(TARGET, color="k", lw=0.5)
         ax.set(xlabel="wall time [s]", ylabel=f"relative error ({name})")
     axes[0].legend(fontsize=7)

@@ -1,0 +1,110 @@
+"""``python -m parallel_gut report DIR... [--out FILE.md]``: run directories -> Markdown.
+
+For each run: the key results of its summary.json and, from probes.csv, a spatiotemporal map
+per field sampled along the tract (probes named ``s<arc length>``): for ``pressure`` this is
+the simulated manometry of the paper's figures, for ``smc_potential`` the slow-wave map.
+Runs side by side get one comparison table.
+"""
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .config import ConfigError
+
+TABLE_KEYS = [("peak_displacement_cm", "peak |u| [cm]"), ("smallest_gap_cm", "smallest gap [cm]"),
+              ("peak_contact_pressure_kPa", "peak contact pressure [kPa]"),
+              ("activation_delay_s", "activation delay across zones [s]")]
+
+
+def read_run(folder: Path) -> dict:
+    summary_file = folder / "summary.json"
+    if not summary_file.exists():
+        raise ConfigError(f"{folder}: not a run directory (no summary.json)")
+    summary = json.loads(summary_file.read_text())
+    columns, rows = [], []
+    probes_file = folder / "probes.csv"
+    if probes_file.exists():
+        with open(probes_file) as fh:
+            reader = csv.reader(fh)
+            columns = next(reader)
+            rows = [[float(v) for v in row] for row in reader if row]
+    data = np.array(rows) if rows else np.zeros((0, len(columns)))
+    return {"folder": folder, "summary": summary, "columns": columns, "data": data}
+
+
+def along_tract(run: dict, field: str):
+    """(t, s, values[t, s]) of the probes named s<arc length> for ``field``; None if absent."""
+    picks = []
+    for j, name in enumerate(run["columns"]):
+        probe, _, fld = name.rpartition(".")
+        if fld == field and probe.startswith("s"):
+            try:
+                picks.append((float(probe[1:]), j))
+            except ValueError:
+                continue
+    if len(picks) < 2 or len(run["data"]) < 2:
+        return None
+    picks.sort()
+    t = run["data"][:, 0]
+    return t, np.array([s for s, _ in picks]), run["data"][:, [j for _, j in picks]]
+
+
+def _map_png(run: dict, field: str, label: str, out: Path):
+    series = along_tract(run, field)
+    if series is None:
+        return None
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    t, s, values = series
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    mesh = ax.pcolormesh(t, s, values.T, shading="nearest", cmap="viridis")
+    fig.colorbar(mesh, ax=ax, label=label)
+    ax.set(xlabel="t [s]", ylabel="s along the tract [cm]",
+           title=f"{run['summary'].get('scene', '?')}: {label}")
+    fig.savefig(out, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return out
+
+
+def write(folders, out_file: str | Path) -> Path:
+    runs = [read_run(Path(f)) for f in folders]
+    out_file = Path(out_file)
+    out_file.parent.mkdir(parents=True, exist_ok=True)
+    img_dir = out_file.with_suffix("")
+    img_dir.mkdir(exist_ok=True)
+    lines = ["# parallel_gut report", ""]
+    lines += ["| run | scene | ranks | wall [s] | " + " | ".join(h for _, h in TABLE_KEYS) + " |",
+              "|---" * (4 + len(TABLE_KEYS)) + "|"]
+    for run in runs:
+        s = run["summary"]
+        res = s.get("results", {})
+        cells = [str(run["folder"]), s.get("scene", "?"), str(s.get("ranks", "?")),
+                 f"{s.get('phases', {}).get('total', {}).get('wall_s', float('nan')):.1f}"]
+        for key, _ in TABLE_KEYS:
+            v = res.get(key)
+            cells.append("–" if v is None else f"{v:.4g}")
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    for i, run in enumerate(runs):
+        s = run["summary"]
+        lines += [f"## {run['folder']} ({s.get('scene', '?')})", "", s.get("description", ""), ""]
+        for field, label in (("pressure", "manometry: p [kPa]"), ("smc_potential", "u_s [-]")):
+            png = _map_png(run, field, label, img_dir / f"run{i}-{field}.png")
+            if png is not None:
+                lines += [f"![{label}]({img_dir.name}/{png.name})", ""]
+        probes = s.get("results", {}).get("probes", [])
+        if probes:
+            lines += ["| probe | s [cm] | first activation [s] | period [s] |", "|---|---|---|---|"]
+            for p in probes:
+                fa, per = p.get("first_activation_s"), p.get("period_s")
+                lines.append(f"| {p['name']} | {p['s_cm']:.2f} | "
+                             f"{'–' if fa is None else f'{fa:.2f}'} | "
+                             f"{'–' if per is None else f'{per:.2f}'} |")
+            lines.append("")
+    out_file.write_text("\n".join(lines) + "\n")
+    return out_file
