@@ -148,3 +148,18 @@ def versions() -> dict:
             "petsc": ".".join(str(v) for v in PETSc.Sys.getVersion()),
             "petsc4py": __import__("petsc4py").__version__,
             "ufl": ufl.__version__}
+
+
+def create_mesh(comm, cells: np.ndarray, x: np.ndarray, cell_name: str):
+    """A degree-1 mesh from vertex coordinates ``x`` (n, gdim) and ``cells`` (given on one
+    rank, empty arrays elsewhere), ghosted by shared facet on both versions."""
+    gdim = x.shape[1]
+    cells = np.asarray(cells, dtype=np.int64)
+    if NEW_API:
+        domain = ufl.Mesh(basix.ufl.element("Lagrange", cell_name, 1, shape=(gdim,)))
+        partitioner = dolfinx.mesh.create_cell_partitioner(dolfinx.mesh.GhostMode.shared_facet)
+        return dolfinx.mesh.create_mesh(comm, cells, x, domain, partitioner=partitioner)
+    domain = ufl.Mesh(ufl.VectorElement("Lagrange", ufl.Cell(cell_name, geometric_dimension=gdim),
+                                        1, dim=gdim))
+    return dolfinx.mesh.create_mesh(comm, cells, x, domain,
+                                    ghost_mode=dolfinx.mesh.GhostMode.shared_facet)

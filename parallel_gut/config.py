@@ -276,6 +276,65 @@ class MechanicsConfig:
 @dataclass
 class ContactConfig:
     enabled: bool = _f(True, "penalty self-contact between the contact surfaces")
+    penalty_scale: float = _f(1.0, "K0 = penalty_scale * E / h when penalty_kPa_per_cm = 0 "
+                              "(E: the solid's stiffness, h: contact facet size) [-]",
+                              min=0.0, min_open=True)
+    penalty_kPa_per_cm: float = _f(0.0, "penalty stiffness K0 (traction per unit gap) "
+                                   "[kPa/cm]; 0 = automatic from penalty_scale", min=0.0)
+    d_tol_cm: float = _f(0.0, "gap below which the penalty acts: traction "
+                         "K0 <d_tol - g>_+ [cm]", min=0.0)
+    search_radius_cm: float = _f(0.0, "partners farther than this are not searched for "
+                                 "(k-d tree distance_upper_bound, MPI pruning, skip test) "
+                                 "[cm]; 0 = d_tol + 2 h", min=0.0)
+    reference_exclusion_cm: float = _f(0.0, "reject a pair whose two points are closer than "
+                                       "this in the reference configuration (false "
+                                       "self-pairs) [cm]; 0 = off", min=0.0)
+    normal_opposition_min: float = _f(0.2, "reject a pair unless -n_x . n_y >= this (own "
+                                      "and partner outward normals must oppose) [-]",
+                                      min=-1.0, max=1.0)
+    augmented_lagrangian: bool = _f(False, "Uzawa outer loop on nodal multipliers "
+                                    "(drives the gap violation below al_tolerance_cm)")
+    al_tolerance_cm: float = _f(0.0, "largest accepted gap violation max(d_tol - g) of the "
+                                "augmented Lagrangian [cm]; 0 = 1 % of h", min=0.0)
+    al_max_iterations: int = _f(20, "most Uzawa multiplier updates per load step", min=1)
+    update: str = _f("newton", "when the search runs: 'newton' (before every Newton "
+                     "iteration, pairing frozen within each linearisation) or 'step' (between "
+                     "Newton solves, repeated until the residual with the new pairing is "
+                     "converged)", choices=("newton", "step"))
+    partner_tangent: bool = _f(True, "add the partner-side tangent -dF/du_partner to the "
+                               "Jacobian (solvers that support it; without it Newton only "
+                               "sees each point's own penalty stiffness)")
+    quadrature_degree: int = _f(0, "quadrature degree of the contact integrals; 0 = "
+                                "2 x the displacement degree", min=0)
+    max_pairing_iterations: int = _f(10, "update = 'step': most search + solve rounds per "
+                                     "load step", min=1)
+
+
+# --------------------------------------------------------------------------------------------
+# Hertz-type contact benchmark (paper Sec. 3.1) -- owned by parallel_gut/hertz.py
+@dataclass
+class HertzConfig:
+    upper_E_kPa: float = _f(7000.0, "Young's modulus of the upper body [kPa]", min=0.0,
+                            min_open=True)
+    upper_nu: float = _f(0.3, "Poisson ratio of the upper body [-]", min=0.0, max=0.499)
+    foundation_E_kPa: float = _f(70000.0, "Young's modulus of the foundation [kPa]", min=0.0,
+                                 min_open=True)
+    foundation_nu: float = _f(0.45, "Poisson ratio of the foundation [-]", min=0.0, max=0.499)
+    mesh_size_contact_cm: float = _f(0.03, "element size near the contact zone [cm]",
+                                     min=0.0, min_open=True)
+    mesh_size_far_cm: float = _f(0.2, "element size away from the contact zone [cm]",
+                                 min=0.0, min_open=True)
+    refine_radius_cm: float = _f(0.5, "radius about (0, 1) meshed at mesh_size_contact_cm; "
+                                 "the size grows linearly to mesh_size_far_cm over the same "
+                                 "distance again [cm]", min=0.0, min_open=True)
+    degree: int = _f(1, "displacement degree (1 or 2)", min=1, max=2)
+    indentation_cm: float = _f(0.03, "top displacement beyond first touch (the initial gap "
+                               "is 0.1 cm) [cm]", min=0.0, min_open=True)
+    steps: int = _f(4, "load steps over the indentation (after two steps that close the gap)",
+                    min=1)
+    stiffness: str = _f("effective", "E used for the automatic penalty: 'effective' (the "
+                        "Hertz E*), 'upper' or 'foundation'",
+                        choices=("effective", "upper", "foundation"))
 
 
 # --------------------------------------------------------------------------------------------
@@ -317,6 +376,7 @@ class Config:
     ep: EPConfig = _f(EPConfig(), "electrophysiology")
     mechanics: MechanicsConfig = _f(MechanicsConfig(), "active-strain mechanics")
     contact: ContactConfig = _f(ContactConfig(), "self-contact")
+    hertz: HertzConfig = _f(HertzConfig(), "Hertz contact benchmark (scene hertz)")
     time: TimeConfig = _f(TimeConfig(), "time span and output interval")
     output: OutputConfig = _f(OutputConfig(), "what is written")
 
