@@ -202,6 +202,15 @@ class ActivationRecorder:
                 self.times[crossed] = self._t + frac * (t - self._t)
         self._t, self._u = t, us.copy()
 
+    def state(self) -> tuple[dict, dict]:
+        return ({"activation_times": self.times, "activation_last_us": self._u},
+                {"activation_last_t": self._t})
+
+    def restore(self, arrays: dict, meta: dict) -> None:
+        self.times = arrays["activation_times"].copy()
+        self._u = arrays["activation_last_us"].copy()
+        self._t = meta["activation_last_t"]
+
 
 class _Integrator:
     """Shared bookkeeping: state vector, time, step counters, post-step recorders.
@@ -229,10 +238,25 @@ class _Integrator:
         """Copy the integrator's state into ``ep.state`` (with ghosts)."""
         self.ep.set_state(self.ep.owned(self.x))
 
-    def load(self, t: float) -> None:
-        """Take ``ep.state`` at time ``t`` as the integrator's state (restart, reset)."""
-        self.x.array[:] = self.ep.owned(self.ep.state.x.array).ravel()
-        self.t = t
+    def checkpoint(self) -> tuple[dict, dict]:
+        """(owned arrays, scalars) that :meth:`restore` needs to continue exactly."""
+        arrays, meta = self.activation.state()
+        arrays = {**arrays, "ep_state": self.x.array_r.copy()}
+        meta = {**meta, "t": self.t, "steps": self.steps, "dt": self._current_dt()}
+        return arrays, meta
+
+    def restore(self, arrays: dict, meta: dict) -> None:
+        self.x.array[:] = arrays["ep_state"]
+        self.activation.restore(arrays, meta)
+        self.steps = meta["steps"]
+        self._set_time(meta["t"], meta["dt"])
+        self.sync()
+
+    def _current_dt(self) -> float:
+        return self.dt
+
+    def _set_time(self, t: float, dt: float) -> None:
+        self.t, self.dt = t, dt
 
     def advance(self, t_end: float) -> None:
         """Integrate to ``t_end`` exactly."""
@@ -359,9 +383,13 @@ class TSIntegrator(_Integrator):
         A.axpy(1.0, ep.K, structure=PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
         return True
 
-    def load(self, t: float) -> None:
-        super().load(t)
+    def _current_dt(self) -> float:
+        return self.ts.getTimeStep()
+
+    def _set_time(self, t: float, dt: float) -> None:
+        self.t = t
         self.ts.setTime(t)
+        self.ts.setTimeStep(dt)
 
     def _advance_to(self, t_end: float) -> None:
         self.ts.setMaxTime(t_end)
