@@ -21,7 +21,14 @@ like the paper's P_N,
 
 with K0 the penalty stiffness [kPa/cm], d_tol the tolerance below which the penalty acts
 and lambda an augmented-Lagrangian multiplier (0 for the pure penalty method). The virtual
-work of contact enters the weak form as ``residual(u, v) = - int_{Gamma_1 u Gamma_2} t.v dA``.
+work of contact enters the weak form as ``residual(u, v) = - int_{Gamma_1 u Gamma_2} t.v da``.
+
+Area measure: by default t is a Cauchy traction, per unit *current* area da = J |F^-T N| dA_0
+(Nanson). The paper writes the penalty as a first Piola traction P_N (per reference area);
+then two points in contact at the same spatial place carry equal pressures but the forces on
+the two surfaces differ by the surfaces' tangential stretch -- 2.3 % in the Hertz benchmark,
+not shrinking with h. With the current area, action = reaction up to discretisation error.
+``traction_area = 'reference'`` keeps the paper's reading.
 
 Direction choice: the traction acts along the opposite surface's normal n_y, not along
 (x - y)/d. At a closest point inside a facet the two agree up to sign; at contact d -> 0 and
@@ -38,7 +45,8 @@ in nodal Functions; inside the forms they are interpolated, and g(u) = (X + u - 
 is differentiated with y_h, n_h frozen: ufl.derivative gives each point's own penalty
 stiffness K0 H n (x) n (H: active). The partner side of the linearisation, -dF/du_partner =
 -M P (M: that own-side tangent, P: the interpolation of the partner displacement from the
-partner facet's nodes), is not expressible in UFL; :meth:`SelfContact.add_partner_tangent`
+partner facet's nodes, M_g the part of the own-side tangent that comes through g), is not
+expressible in UFL; :meth:`SelfContact.add_partner_tangent`
 adds it to an assembled Jacobian for solvers that can take it (without it Newton converges
 only linearly, at a rate that approaches 1 as K0 h grows against the elastic stiffness).
 
@@ -305,7 +313,12 @@ class SelfContact:
             cells = f_to_c.array[f_to_c.offsets[facets]]
             local = np.argmax(c_to_f[cells] == facets[:, None], axis=1)
             dofs = cell_dofs[cells[:, None], closure[local]]  # (nf, closure) block dofs
-            nodes = np.unique(dofs)
+            # A contact dof may be owned by a rank that holds none of its contact facets
+            # (shared-facet ghosting): mark locally, complete the marks across ranks.
+            mark = fem.Function(V)
+            mark.x.array.reshape(-1, gdim)[np.unique(dofs), 0] = 1.0
+            self._ghost_sum(mark)
+            nodes = np.nonzero(mark.x.array.reshape(-1, gdim)[:, 0] > 0.5)[0].astype(np.int32)
             self.surface_nodes.append(nodes)
             self.points.append(nodes[nodes < self.n_owned])
             owned = facets < n_owned_facets
@@ -604,11 +617,22 @@ class SelfContact:
         g = ufl.dot(X + u - self.partner, self.normal)
         return ufl.max_value(self.multiplier + self._K0 * (self._d_tol - g), 0.0)
 
+    def area_ratio(self, u):
+        """da / dA_0 = J |F^-T N| (Nanson) with F = I + grad u, or 1 for tractions per
+        reference area."""
+        if self.cfg.traction_area == "reference":
+            return 1.0
+        F = ufl.Identity(self.gdim) + ufl.grad(u)
+        FinvT_N = ufl.inv(F).T * ufl.FacetNormal(self.mesh)
+        return ufl.det(F) * ufl.sqrt(ufl.dot(FinvT_N, FinvT_N))
+
     def residual(self, u, v):
         """The contact term to ADD to a residual of the form int P : grad v - ...:
-        - int_{Gamma_1 u Gamma_2} t(u) . v dA_0, t = <lambda + K0 (d_tol - g)>_+ n."""
+        - int_{Gamma_1 u Gamma_2} p n . v da,  p = <lambda + K0 (d_tol - g)>_+, with da the
+        current area element (``traction_area = 'current'``: p is a Cauchy pressure and the
+        forces on the two sides of a contact patch are equal and opposite) or dA_0."""
         p = self.traction_magnitude(u)
-        return -p * ufl.dot(self.normal, v) * self.ds(self.surface_tags)
+        return -p * self.area_ratio(u) * ufl.dot(self.normal, v) * self.ds(self.surface_tags)
 
     # ----------------------------------------------------------------------------------------
     def augmented_lagrangian_update(self, displacement: fem.Function) -> bool:
@@ -652,7 +676,7 @@ class SelfContact:
         """Total contact force vector on each surface, int t dA_0 (partition of unity)."""
         if self._force_forms is None:
             v = ufl.TestFunction(self.V)
-            p = self.traction_magnitude(self._u)
+            p = self.traction_magnitude(self._u) * self.area_ratio(self._u)
             self._force_forms = [fem.form(p * ufl.dot(self.normal, v) * self.ds(tag))
                                  for tag in self.surface_tags]
         forces = []
@@ -765,8 +789,15 @@ class SelfContact:
         stay untouched. Calls A.assemble()."""
         key = id(u)
         if key not in self._tangent_forms:
+            # the partner enters only through g: M_g = dF/dg dg/du_own (not the area term)
             v, du = ufl.TestFunction(self.V), ufl.TrialFunction(self.V)
-            self._tangent_forms[key] = fem.form(ufl.derivative(self.residual(u, v), u, du))
+            X = ufl.SpatialCoordinate(self.mesh)
+            g = ufl.dot(X + u - self.partner, self.normal)
+            arg = self.multiplier + self._K0 * (self._d_tol - g)
+            active = ufl.conditional(ufl.gt(arg, 0.0), 1.0, 0.0)
+            M_g = active * self._K0 * self.area_ratio(u) * ufl.dot(self.normal, du) * \
+                ufl.dot(self.normal, v) * self.ds(self.surface_tags)
+            self._tangent_forms[key] = fem.form(M_g)
         M = fem.petsc.assemble_matrix(self._tangent_forms[key])
         M.assemble()
         C = M.matMult(self.partner_coupling_matrix())

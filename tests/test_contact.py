@@ -1,0 +1,114 @@
+"""Contact mechanics: pressed blocks against the series-spring solution, force balance,
+augmented-Lagrangian convergence, rank independence."""
+import numpy as np
+import pytest
+from dolfinx import fem
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from parallel_gut import config, hertz
+from parallel_gut.config import ContactConfig
+
+E_U, NU_U, E_L, NU_L = 1000.0, 0.3, 3000.0, 0.25
+GAP, DELTA, HEIGHT = 0.05, 0.1, 1.0
+
+
+def constrained_modulus(E, nu):
+    """sigma_zz / eps_zz under uniaxial strain (plane strain or 3-D) [kPa]."""
+    return E * (1 - nu) / ((1 + nu) * (1 - 2 * nu))
+
+
+def pressed_blocks(comm, gdim=2, degree=1, **contact_kw):
+    """Two laterally confined blocks (rollers on the sides), the lower one on rollers at its
+    bottom, the upper one's top moved down by DELTA; the facing facets do not match.
+
+    Exact solution: uniaxial strain, uniform contact pressure p with
+        DELTA - GAP = p (H/M_u + H/M_l) + penetration,   penetration = p / K0 (penalty);
+    linear in x, so P1 and P2 reproduce it up to round-off."""
+    cells = {2: ((5, 3), (7, 4)), 3: ((3, 3, 2), (4, 2, 2))}[gdim]
+    mesh, ct, ft = hertz.two_blocks_mesh(comm, gdim, *cells, gap=GAP, height=HEIGHT)
+    vertical = gdim - 1
+    delta = fem.Constant(mesh, PETSc.ScalarType(-DELTA))
+    bcs = [(hertz.BOTTOM, vertical, 0.0), (hertz.TOP, vertical, delta)]
+    bcs += [(hertz.SIDES, c, 0.0) for c in range(gdim - 1)]
+    bcs += [(hertz.TOP, c, 0.0) for c in range(gdim - 1)]
+    cfg = ContactConfig(**contact_kw)
+    problem = hertz.ElasticContactProblem(
+        mesh, ct, ft, {hertz.UPPER: (E_U, NU_U), hertz.FOUNDATION: (E_L, NU_L)}, bcs, cfg,
+        stiffness_kPa=E_U, degree=degree)
+    info = problem.solve_step()
+    return problem, info
+
+
+def series_pressure(K0=None):
+    compliance = HEIGHT / constrained_modulus(E_U, NU_U) + HEIGHT / constrained_modulus(E_L, NU_L)
+    return (DELTA - GAP) / (compliance + (1.0 / K0 if K0 else 0.0))
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("gdim,degree", [(2, 1), (2, 2), (3, 1)])
+def test_pressed_blocks_penalty_matches_series_springs_and_balances(gdim, degree):
+    problem, info = pressed_blocks(MPI.COMM_WORLD, gdim, degree, update="step")
+    sc = problem.contact
+    stats = sc.stats()
+    p = series_pressure(sc.K0)
+    area = 1.0  # unit width (and depth)
+    upper, lower = (np.array(f) for f in stats["contact_force"])
+    vertical = gdim - 1
+    assert upper[vertical] == pytest.approx(p * area, rel=1e-9)
+    assert np.allclose(upper + lower, 0.0, atol=1e-9 * p)  # action = reaction
+    reaction = problem.reaction(hertz.TOP)
+    assert np.allclose(reaction + upper, 0.0, atol=1e-9 * p)  # the upper block is in equilibrium
+    # the penalty gap is uniform, -p/K0, on every paired point of both surfaces
+    for s in (0, 1):
+        data = sc.surface_data(s)
+        assert np.all(data["paired"])
+        assert np.allclose(data["gap"], -p / sc.K0, rtol=1e-8, atol=0)
+    # with the partner tangent, Newton is exact on this piecewise-linear problem
+    assert info["converged"] and info["newton_its"] <= 3
+
+
+@pytest.mark.mpi
+def test_without_partner_tangent_newton_only_converges_linearly():
+    """The own-side tangent alone (what a UFL-only linearisation gives) contracts the error
+    by only about K0/(K0 + k) per iteration, so it takes many more iterations."""
+    problem, info = pressed_blocks(MPI.COMM_WORLD, 2, 1, update="newton", partner_tangent=False,
+                                   max_pairing_iterations=1)
+    assert info["newton_its"] >= 20
+
+
+@pytest.mark.mpi
+def test_augmented_lagrangian_drives_penetration_down_monotonically():
+    problem, info = pressed_blocks(MPI.COMM_WORLD, 2, 1, update="step", penalty_scale=0.1,
+                                   augmented_lagrangian=True, al_max_iterations=30)
+    sc = problem.contact
+    history = np.array(info["al_history"])
+    assert len(history) >= 4  # a soft penalty needs several Uzawa steps
+    assert np.all(np.diff(history) < 0)
+    assert history[-1] <= sc.al_tolerance
+    assert history[0] > 10 * sc.al_tolerance
+    # the contact pressure tends to the rigid-contact value; what remains is the tolerance
+    p_exact = series_pressure()
+    force = sc.stats()["contact_force"][0][1]
+    assert abs(force - p_exact) <= p_exact * history[-1] / (DELTA - GAP) * 1.01
+
+
+@pytest.mark.mpi(min_size=2)
+def test_one_and_two_ranks_give_the_same_hertz_solution():
+    cfg = config.load("hertz", ["hertz.mesh_size_contact_cm=0.1", "hertz.mesh_size_far_cm=0.3",
+                                "hertz.steps=2", "contact.update=step"])
+    serial = hertz.simulate(cfg, MPI.COMM_SELF)
+    parallel = hertz.simulate(cfg, MPI.COMM_WORLD)
+    for key in ("load", "p0_kPa", "a_cm", "max_penetration_over_h"):
+        assert parallel[key] == pytest.approx(serial[key], rel=1e-8, abs=1e-12), key
+    for a, b in zip(serial["steps"], parallel["steps"]):
+        assert b["foundation_uy_cm"] == pytest.approx(a["foundation_uy_cm"], rel=1e-8, abs=1e-12)
+        assert b["load"] == pytest.approx(a["load"], rel=1e-8, abs=1e-10)
+    ok = True
+    if MPI.COMM_WORLD.rank == 0:
+        for key in ("profile_foundation", "profile_upper"):
+            s, p = serial[key], parallel[key]
+            s = s[np.lexsort(np.round(s[:, :2], 9).T[::-1])]
+            p = p[np.lexsort(np.round(p[:, :2], 9).T[::-1])]
+            ok &= s.shape == p.shape and np.allclose(s, p, rtol=1e-8, atol=1e-10)
+    assert MPI.COMM_WORLD.bcast(ok, root=0)
