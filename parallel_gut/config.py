@@ -252,9 +252,10 @@ class MechanicsConfig:
     element: str = _f("P1-P1", "u-p element pair: 'P1-P1' (stabilised) or 'P2-P1' (Taylor-Hood)",
                       choices=("P1-P1", "P2-P1"))
     linear_solver: str = _f("fieldsplit", "default linear solver (PETSc options -mech_* "
-                            "override it): 'fieldsplit' (Schur complement, GAMG with rigid-body "
-                            "modes on u, pressure mass on S) or 'direct' (MUMPS LU)",
-                            choices=("fieldsplit", "direct"))
+                            "override it): 'fieldsplit' (Schur complement: BoomerAMG on u, "
+                            "pressure mass on S), 'fieldsplit-gamg' (the same with GAMG and "
+                            "rigid-body modes on u) or 'direct' (MUMPS LU)",
+                            choices=("fieldsplit", "fieldsplit-gamg", "direct"))
     zeta_factor: float = _f(0.1, "P1-P1 pressure stabilisation zeta = zeta_factor h^2 / mu "
                             "(h: cell diameter) [-]", min=0.0)
     quadrature_degree: int = _f(0, "quadrature degree of the mechanics forms; 0 = 2 (P1-P1) or "

@@ -9,7 +9,10 @@ only supplies defaults that the user's options override.
 Hooks let other parts of the model take part without reaching into SNES:
 ``before_iteration(state)`` runs before each Newton iteration (e.g. a contact search with
 the pairing then frozen for that linearisation), and ``configure_pc(pc)`` sets up what needs
-objects rather than options (fieldsplit index sets, near-nullspaces).
+objects rather than options (fieldsplit index sets, near-nullspaces). ``pc_addition`` is an
+optional constant bilinear form added to the Jacobian in the preconditioning matrix only,
+P = J + M (e.g. a pressure mass matrix for a Schur-complement preconditioner); the Krylov
+operator stays the exact Jacobian.
 """
 from __future__ import annotations
 
@@ -23,12 +26,20 @@ from petsc4py import PETSc
 from . import compat
 
 
+# Options that were put in the database as defaults (not by the user): a later problem with
+# the same prefix may replace them with its own defaults (e.g. a direct solver after a
+# fieldsplit one in the same process), while the user's options always win.
+_DEFAULTED: dict[str, str] = {}
+
+
 def set_default_options(prefix: str, defaults: dict) -> None:
     """Put ``defaults`` into the options database unless the user gave them."""
     opts = PETSc.Options()
     for key, value in defaults.items():
-        if not opts.hasName(prefix + key):
-            opts[prefix + key] = value
+        name = prefix + key
+        if not opts.hasName(name) or opts.getString(name) == _DEFAULTED.get(name):
+            opts[name] = value
+            _DEFAULTED[name] = opts.getString(name)
 
 
 @dataclass
@@ -48,7 +59,8 @@ class NonlinearProblem:
     """Newton (SNES) for F(state; test) = 0 with Dirichlet ``bcs``."""
 
     def __init__(self, residual, state: fem.Function, bcs=(), jacobian=None, prefix="mech_",
-                 defaults: dict | None = None, before_iteration=None, configure_pc=None):
+                 defaults: dict | None = None, before_iteration=None, configure_pc=None,
+                 pc_addition=None):
         self.state = state
         self.bcs = list(bcs)
         self.prefix = prefix
@@ -59,6 +71,14 @@ class NonlinearProblem:
         self.b = fem.petsc.create_vector(self.L)
         self.A = fem.petsc.create_matrix(self.a)
         self.x = compat.petsc_vec(state).copy()
+        self.P = self.M_pc = None
+        if pc_addition is not None:  # assembled once; BC rows/columns zero
+            self.M_pc = fem.petsc.assemble_matrix(fem.form(pc_addition), bcs=self.bcs,
+                                                  diagonal=0.0)
+            self.M_pc.assemble()
+            self.P = fem.petsc.create_matrix(self.a)
+            fem.petsc.assemble_matrix(self.P, self.a, bcs=self.bcs)  # fixes P's pattern
+            self.P.assemble()
         self.before_iteration = before_iteration
         set_default_options(prefix, {"snes_type": "newtonls", "snes_linesearch_type": "bt",
                                      "snes_rtol": 1e-9, "snes_atol": 1e-10, "snes_max_it": 30,
@@ -67,7 +87,7 @@ class NonlinearProblem:
         self.snes = snes = PETSc.SNES().create(state.function_space.mesh.comm)
         snes.setOptionsPrefix(prefix)
         snes.setFunction(self._residual, self.b)
-        snes.setJacobian(self._jacobian, self.A, self.A)
+        snes.setJacobian(self._jacobian, self.A, self.A if self.P is None else self.P)
         self._norms: list[float] = []
         snes.setMonitor(lambda s, it, norm: self._norms.append(float(norm)))
         if configure_pc is not None:
@@ -96,6 +116,9 @@ class NonlinearProblem:
         A.zeroEntries()
         fem.petsc.assemble_matrix(A, self.a, bcs=self.bcs)
         A.assemble()
+        if self.M_pc is not None and P.handle != A.handle:
+            A.copy(P, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+            P.axpy(1.0, self.M_pc, structure=PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
 
     def residual_norm(self) -> float:
         """||F|| at the current state (does not change the state)."""

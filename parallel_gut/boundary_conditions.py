@@ -1,0 +1,107 @@
+r"""Boundary conditions of the wall (paper Sec. 4.1-4.4): ends, mesentery, adhesions, lumen.
+
+* Gamma_D1, Gamma_D2 (END_PROXIMAL, END_DISTAL): clamped, u = 0.
+* Gamma (OUTER; the contact strips only if asked): distributed mesentery springs, the Robin
+  condition P N + eta(r, s) F^-T u = 0 (paper eq. robequ), i.e. the residual term
+
+      + int_Gamma eta(r, s) (F^-T u) . v dA
+
+  with the paper's stiffness (eq. eta, Table 2)
+
+      eta(r, s) = eta_min + (eta_max - eta_min) (1 + beta |s - s_min| / |s_max - s_min|)
+                  exp(-gamma (r - R) / R) G(theta),
+      G(theta)  = exp(-(theta - theta0)^2 / (2 sigma^2))  if |theta - theta0| <= pi/2, else 0,
+
+  r, theta, s from the centreline (:mod:`centreline`): s the arc length (s_min = 0,
+  s_max = its length), r the distance from the foot point, theta the angle around the
+  tangent from +z. theta - theta0 is taken in (-pi, pi] (angles wrap; the paper's theta0 = 0
+  never needs it). R is not given in the paper: default the outer radius, so that the
+  radial factor is 1 on the outer surface.
+* Adhesions (paper eq. robequA): + int eta_a (F^-T (u - u_ref)) . v dA, u_ref = 0, on the
+  outer wall (OUTER and the contact strips) of the cells tagged "adhesion".
+* Lumen (optional): follower pressure p_0 [kPa] acting on the deformed lumen surface,
+  traction -p_0 J F^-T N (N the outward normal of the wall, pointing into the lumen), i.e.
+  the residual term + int_lumen p_0 J (F^-T N) . v dA; p_0 > 0 inflates.
+
+eta is a P1 field sampled at the nodes (the centreline frame is not a UFL expression on the
+U-tube); the integrals are exact for it.
+"""
+from __future__ import annotations
+
+import numpy as np
+import ufl
+from dolfinx import fem
+
+from . import compat
+from .config import RobinConfig
+
+
+# --------------------------------------------------------------------------------------------
+# Dirichlet: clamped ends
+def clamped(W, facet_tags, tags) -> list:
+    """u = 0 on the facets with ``tags`` (the displacement sub-space of mixed space W)."""
+    mesh = W.mesh
+    fdim = mesh.topology.dim - 1
+    W0 = W.sub(0)
+    V0, _ = W0.collapse()
+    zero = fem.Function(V0)
+    facets = np.concatenate([facet_tags.find(t) for t in tags]).astype(np.int32)
+    dofs = fem.locate_dofs_topological((W0, V0), fdim, facets)
+    return [fem.dirichletbc(zero, dofs, W0)]
+
+
+# --------------------------------------------------------------------------------------------
+# Robin: the mesentery stiffness eta(r, s)
+def azimuthal_gaussian(theta, theta0: float, sigma: float):
+    """G(theta) of the paper: a Gaussian in theta - theta0, cut off beyond pi/2."""
+    dtheta = np.angle(np.exp(1j * (np.asarray(theta) - theta0)))
+    return np.where(np.abs(dtheta) <= 0.5 * np.pi, np.exp(-dtheta**2 / (2.0 * sigma**2)), 0.0)
+
+
+def eta_formula(s, r, theta, p: RobinConfig, s_min: float, s_max: float, R: float):
+    """eta(r, s) [kPa/cm] of paper eq. (eta) at arc lengths s, radii r, azimuths theta."""
+    along = 1.0 + p.beta * np.abs(np.asarray(s) - s_min) / abs(s_max - s_min)
+    radial = np.exp(-p.gamma * (np.asarray(r) - R) / R)
+    return p.eta_min_kPa_cm + (p.eta_max_kPa_cm - p.eta_min_kPa_cm) * along * radial * (
+        azimuthal_gaussian(theta, p.theta0_rad, p.sigma_rad))
+
+
+def influence_radius(domain, p: RobinConfig) -> float:
+    """R [cm]: the configured value, else the tube's outer radius (half the slab width)."""
+    if p.R_cm > 0:
+        return p.R_cm
+    if domain.kind == "slab":
+        return 0.5 * domain.config.slab.width_cm
+    return domain.config.tube.outer_radius_cm
+
+
+def mesentery_stiffness(domain, p: RobinConfig) -> fem.Function:
+    """eta(r, s) as a P1 Function, nodal values from the centreline frame."""
+    Q = compat.function_space(domain.mesh, "Lagrange", 1)
+    where = domain.centreline.locate(Q.tabulate_dof_coordinates())
+    eta = fem.Function(Q, name="mesentery_stiffness")
+    eta.x.array[:] = eta_formula(where["s"], where["r"], where["theta"], p, 0.0,
+                                 domain.centreline.length, influence_radius(domain, p))
+    return eta
+
+
+def zone_indicator(mesh, cell_tags, zone_id: int) -> fem.Function:
+    """DG0 field: 1 on the cells tagged ``zone_id``, 0 elsewhere (e.g. the adhesion zone)."""
+    chi = fem.Function(compat.function_space(mesh, "DG", 0), name="zone_indicator")
+    if cell_tags is not None:
+        chi.x.array[cell_tags.find(zone_id)] = 1.0
+    return chi
+
+
+# --------------------------------------------------------------------------------------------
+# Residual terms
+def spring_residual(stiffness, F, u, v, ds, u_ref=None):
+    """+ int stiffness (F^-T (u - u_ref)) . v dA: the Robin/adhesion springs in the residual."""
+    gap = u if u_ref is None else u - u_ref
+    return stiffness * ufl.dot(ufl.inv(F).T * gap, v) * ds
+
+
+def follower_pressure_residual(pressure, F, v, ds, mesh):
+    """+ int p_0 J (F^-T N) . v dA: lumen pressure on the deformed surface (p_0 > 0 inflates)."""
+    N = ufl.FacetNormal(mesh)
+    return pressure * ufl.det(F) * ufl.dot(ufl.inv(F).T * N, v) * ds
