@@ -1,0 +1,132 @@
+"""Mechanics solvers: mesh robustness of the fieldsplit preconditioner, 1 vs 2 ranks, and
+the contact hooks (with a stand-in contact object)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import ufl
+from mpi4py import MPI
+
+from parallel_gut import boundary_conditions as bc
+from parallel_gut import config, geometry
+from parallel_gut.mechanics import Mechanics, prescribed_smc_potential
+from parallel_gut.probes import PointProbes
+
+
+def slab(n, comm=MPI.COMM_WORLD):
+    cfg = config.GeometryConfig(kind="slab", slab=config.SlabGeometry(
+        length_cm=4.0, width_cm=1.0, cells_along=8 * n, cells_across=2 * n))
+    return geometry.build(cfg, comm)
+
+
+def activate(mech, amplitude=1.0, band=(1.5, 2.5), edge=1.0):
+    p = config.PrescribedActivation(amplitude=amplitude, ramp_time_s=1.0, s_start_cm=band[0],
+                                    s_end_cm=band[1], edge_cm=edge)
+    prescribed_smc_potential(mech.smc_potential, mech.s_nodes, p, 1.0)
+    mech.set_activation(mech.smc_potential.copy())
+
+
+def test_fieldsplit_iterations_grow_at_most_1_3x_under_refinement():
+    """Default fieldsplit (Schur lower, BoomerAMG on u, -zeta L - M_p/(2 mu) with SOR on S):
+    outer FGMRES iterations per Newton step on a slab with Robin springs and a contraction
+    band, before and after one uniform refinement (8x the cells). Measured: 11.6 -> 13.6."""
+    per_newton = []
+    for n in (2, 4):
+        cfg = config.MechanicsConfig()
+        assert cfg.linear_solver == "fieldsplit"
+        mech = Mechanics(slab(n), cfg)
+        activate(mech)
+        report = mech.solve()
+        assert report.cutbacks == 0
+        per_newton.append(report.krylov_its_per_newton)
+    assert per_newton[1] <= 1.3 * per_newton[0], per_newton
+
+
+def _u_tube_probe_values(comm):
+    cfg = config.load("ep-tube")
+    domain = geometry.build(cfg.geometry, comm)
+    mech = Mechanics(domain, cfg.mechanics)
+    activate(mech, amplitude=0.6, band=(3.0, 7.0), edge=1.0)
+    report = mech.solve()
+    mech.update_outputs()
+    line = domain.centreline
+    s = np.linspace(1.0, line.length - 1.0, 7)
+    mid_wall = cfg.geometry.tube.outer_radius_cm - 0.5 * cfg.geometry.tube.wall_thickness_cm
+    points = line.point(s) + mid_wall * np.array([0.0, 0.0, 1.0])
+    probes = PointProbes(domain.mesh, points, [f"p{i}" for i in range(len(points))])
+    return (probes.evaluate(mech.displacement_out), probes.evaluate(mech.pressure_out),
+            mech.max_displacement(), report)
+
+
+@pytest.mark.mpi(min_size=2)
+def test_one_and_two_ranks_agree(petsc_tight):
+    """The U-tube with a contraction band, default (fieldsplit) solver: displacement and
+    pressure at probes agree between a serial solve and a solve on all ranks to 1e-8."""
+    u1, p1, umax1, _ = _u_tube_probe_values(MPI.COMM_SELF)
+    u2, p2, umax2, report = _u_tube_probe_values(MPI.COMM_WORLD)
+    assert umax1 > 0.05                      # a real deformation, not the trivial solution
+    assert np.all(np.isfinite(u1)) and np.all(np.isfinite(u2))
+    assert np.max(np.abs(u1 - u2)) < 1e-8, np.max(np.abs(u1 - u2))
+    assert np.max(np.abs(p1 - p2)) < 1e-8, np.max(np.abs(p1 - p2))
+    assert abs(umax1 - umax2) < 1e-8
+
+
+@pytest.fixture
+def petsc_tight():
+    from petsc4py import PETSc
+    opts = PETSc.Options()
+    keys = {"mech_snes_rtol": 1e-12, "mech_snes_atol": 1e-11, "mech_ksp_rtol": 1e-10}
+    for k, v in keys.items():
+        opts[k] = v
+    yield
+    for k in keys:
+        opts.delValue(k)
+
+
+class SpringContact:
+    """A stand-in for parallel_gut.contact: springs of stiffness k on the outer surface (the
+    same term as a constant-eta Robin condition), an update counter, and an Uzawa loop that
+    asks for ``outer`` more solves."""
+
+    def __init__(self, domain, k, outer):
+        self.ds = ufl.Measure("ds", domain=domain.mesh, subdomain_data=domain.facet_tags)
+        self.k, self.outer, self.updates, self.al_updates = k, outer, 0, 0
+        self.last_max = None
+        self.max_outer_iterations = 5
+
+    def residual(self, u, v):
+        F = ufl.Identity(3) + ufl.grad(u)
+        return bc.spring_residual(self.k, F, u, v, self.ds(geometry.OUTER))
+
+    def update(self, displacement):
+        self.updates += 1
+        self.last_max = float(np.max(np.abs(displacement.x.array), initial=0.0))
+
+    def augmented_lagrangian_update(self, displacement):
+        self.al_updates += 1
+        return self.al_updates <= self.outer
+
+
+@pytest.mark.mpi
+def test_contact_hooks():
+    """The contact residual enters the problem (same answer as the equivalent Robin springs),
+    update() sees the current displacement before every solve, the Uzawa loop runs as long
+    as augmented_lagrangian_update asks for it."""
+    k = 0.2
+    cfg = config.MechanicsConfig()
+    cfg.robin.eta_max_kPa_cm = cfg.robin.eta_min_kPa_cm = k
+    domain = slab(1)
+    robin = Mechanics(domain, cfg)
+    activate(robin)
+    robin.solve()
+
+    cfg2 = config.MechanicsConfig()
+    cfg2.robin.enabled = False
+    contact = SpringContact(domain, k, outer=2)
+    mech = Mechanics(domain, cfg2, contact=contact)
+    activate(mech)
+    report = mech.solve()
+    assert np.max(np.abs(mech.displacement.x.array - robin.displacement.x.array)) < 1e-8
+    assert report.outer_iterations == 2 and contact.al_updates == 3
+    assert contact.updates == 3                      # before the first and the two extra solves
+    assert contact.last_max == pytest.approx(float(np.max(np.abs(mech.displacement.x.array))))
