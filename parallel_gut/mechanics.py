@@ -342,6 +342,12 @@ class Mechanics:
                                                                         target)]
         self._gamma_target = tuple(target)
 
+    def set_prescribed_activation(self, t: float) -> None:
+        """Target activation from the configured prescribed u_s(s, t) (scenes without EP)."""
+        prescribed_smc_potential(self.smc_potential, self.s_nodes, self.cfg.prescribed, t)
+        self.set_activation_strains(*activation_strains(self.smc_potential.x.array,
+                                                        self.cfg.activation))
+
     def set_lumen_pressure(self, pressure_kPa: float) -> None:
         """Target follower pressure on the lumen for the next :meth:`solve` [kPa]."""
         self._p0_target = float(pressure_kPa)

@@ -69,6 +69,8 @@ def run(cfg: Config, out_dir, comm=MPI.COMM_WORLD) -> dict:
     if "hertz" in physics:  # the contact benchmark is a scene of its own (2-D, two bodies)
         from . import hertz
         return hertz.run(cfg, out_dir, comm)
+    if physics == {"mechanics"}:  # mechanics alone, driven by a prescribed u_s (no EP)
+        return _run_mechanics(cfg, out_dir, comm)
     timer = PhaseTimer(comm)
 
     with timer("geometry"):
@@ -128,6 +130,59 @@ def run(cfg: Config, out_dir, comm=MPI.COMM_WORLD) -> dict:
                      "vertices": domain.mesh.topology.index_map(0).size_global,
                      "ep_dofs": 4 * ep.V.dofmap.index_map.size_global},
             "results": {"probes": probe_results, "ep": integrator.stats()},
+        }
+        summary["phases"] = timer.report()
+        output.finish(summary)
+        return summary
+    except BaseException:
+        output.abort()
+        raise
+
+
+def _run_mechanics(cfg: Config, out_dir, comm) -> dict:
+    """Quasi-static mechanics under the prescribed activation ramp (cfg.mechanics.prescribed):
+    one equilibrium per output time."""
+    from .mechanics import Mechanics
+    timer = PhaseTimer(comm)
+    with timer("geometry"):
+        domain = geometry.build(cfg.geometry, comm)
+    with timer("setup"):
+        mech = Mechanics(domain, cfg.mechanics)
+        names, points, s_probes = probe_points(domain, cfg)
+        probes = PointProbes(domain.mesh, points, names)
+        columns = [f"{n}.{q}" for n in names for q in ("u_x", "u_y", "u_z", "pressure")]
+    output = RunOutput(out_dir, comm)
+    try:
+        if cfg.output.fields:
+            output.open_fields(domain.mesh, mech.output_functions() + [mech.smc_potential])
+        output.open_probes(columns)
+        history = []
+        for t in _output_times(cfg):
+            with timer("mechanics"):
+                mech.set_prescribed_activation(t)
+                report = mech.solve()
+            with timer("output"):
+                mech.update_outputs()
+                values = np.hstack([probes.evaluate(mech.displacement_out),
+                                    probes.evaluate(mech.pressure_out)]).ravel()
+                output.write_probes(t, values)
+                output.write_fields(t)
+                history.append({"t_s": float(t), "max_displacement_cm": mech.max_displacement(),
+                                "volume_defect": mech.volume_change(),
+                                "newton_its": report.newton_its, "cutbacks": report.cutbacks,
+                                "krylov_its_per_newton": report.krylov_its_per_newton})
+            output.progress(t, cfg.time.end_time_s, mech.totals["steps"],
+                            f"max|u| {history[-1]['max_displacement_cm']:.4f} cm, "
+                            f"Newton {report.newton_its}")
+        summary = {
+            "scene": cfg.scene.name, "description": cfg.scene.description,
+            "config": to_dict(cfg), "ranks": comm.size, "versions": compat.versions(),
+            "mesh": {"cells": domain.mesh.topology.index_map(3).size_global,
+                     "vertices": domain.mesh.topology.index_map(0).size_global,
+                     "mechanics_dofs": mech.dofs()},
+            "results": {"probes": [{"name": n, "point_cm": points[i].tolist(),
+                                    "s_cm": float(s_probes[i])} for i, n in enumerate(names)],
+                        "mechanics": {"history": history, **mech.stats()}},
         }
         summary["phases"] = timer.report()
         output.finish(summary)
