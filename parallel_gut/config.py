@@ -353,6 +353,28 @@ class Probe:
 
 
 @dataclass
+class CouplingConfig:
+    mechanics_every: int = _f(5, "EP steps per mechanics update (multirate staggering)", min=1)
+    activation_tolerance: float = _f(1e-4, "skip the mechanics update while max |<u_s - u_th>_+| "
+                                     "changed by less than this since the last solve [-]",
+                                     min=0.0)
+
+
+@dataclass
+class WarmupConfig:
+    duration_s: float = _f(0.0, "EP-only warm-up before the coupled run starts [s]; the coupled "
+                           "run starts at t = duration_s", min=0.0)
+    reuse: bool = _f(True, "reuse a stored warm-up of the same mesh, EP parameters, duration "
+                     "and number of ranks (in checkpoints/) instead of recomputing it")
+
+
+@dataclass
+class CheckpointConfig:
+    interval_s: float = _f(0.0, "simulated time between checkpoints [s]; 0: only at the end",
+                           min=0.0)
+
+
+@dataclass
 class TimeConfig:
     end_time_s: float = _f(60.0, "simulated end time [s]", min=0.0, min_open=True)
     output_interval_s: float = _f(1.0, "interval between outputs and progress lines [s]",
@@ -383,6 +405,9 @@ class Config:
     contact: ContactConfig = _f(ContactConfig(), "self-contact")
     hertz: HertzConfig = _f(HertzConfig(), "Hertz contact benchmark (scene hertz)")
     time: TimeConfig = _f(TimeConfig(), "time span and output interval")
+    coupling: CouplingConfig = _f(CouplingConfig(), "staggered EP-mechanics coupling")
+    warmup: WarmupConfig = _f(WarmupConfig(), "EP-only warm-up, checkpointed and reused")
+    checkpoint: CheckpointConfig = _f(CheckpointConfig(), "checkpoints of the run state")
     output: OutputConfig = _f(OutputConfig(), "what is written")
 
 
@@ -563,6 +588,9 @@ def validate(cfg: Config) -> None:
             raise ConfigError(f"ep.diffusivity_factor.{key}: must be a number >= 0")
     if cfg.time.output_interval_s > cfg.time.end_time_s:
         raise ConfigError("time.output_interval_s: must be <= time.end_time_s")
+    if cfg.warmup.duration_s >= cfg.time.end_time_s:
+        raise ConfigError("warmup.duration_s: must be < time.end_time_s (the run's end time, "
+                          "which includes the warm-up)")
     for i, probe in enumerate(cfg.output.probes):
         if probe.point_cm and len(probe.point_cm) != 3:
             raise ConfigError(f"output.probes[{i}].point_cm: expected 3 coordinates")
