@@ -139,16 +139,18 @@ def closest_point_on_triangles(x, a, b, c):
     best_y = a + beta[:, None] * e0 + gamma[:, None] * e1
     r = x - best_y
     best_d2 = np.where(inside, np.einsum("ij,ij->i", r, r), np.inf)
+    out = np.nonzero(~inside)[0]  # only these can have their closest point on an edge
+    xo, verts = x[out], (a[out], b[out], c[out])
     for i, j in ((0, 1), (1, 2), (2, 0)):
-        p, q = (a, b, c)[i], (a, b, c)[j]
-        y, w, d2 = closest_point_on_segments(x, p, q)
-        better = d2 < best_d2
+        y, w, d2 = closest_point_on_segments(xo, verts[i], verts[j])
+        better = d2 < best_d2[out]
         if np.any(better):
-            best_y[better] = y[better]
-            wfull = np.zeros((int(better.sum()), 3))
+            rows = out[better]
+            best_y[rows] = y[better]
+            wfull = np.zeros((len(rows), 3))
             wfull[:, i], wfull[:, j] = w[better, 0], w[better, 1]
-            best_w[better] = wfull
-            best_d2[better] = d2[better]
+            best_w[rows] = wfull
+            best_d2[rows] = d2[better]
     return best_y, best_w, best_d2
 
 
@@ -190,27 +192,35 @@ def nearest_facets(queries, simplices, radius, k_start=None):
     k = k_start or (4 if nv == 2 else 8)
     todo = np.arange(n)
     bound = radius + r_max
+    k_done = 0  # candidates 0..k_done-1 of the points in todo were projected already
     while todo.size:
         kk = min(k, m)
         cdist, idx = tree.query(queries[todo], k=kk, distance_upper_bound=bound)
         cdist, idx = cdist.reshape(len(todo), kk), idx.reshape(len(todo), kk)
-        rows, cols = np.nonzero(idx < m)
+        fresh = idx.copy()
+        fresh[:, :k_done] = m  # sorted by distance: only the new candidates need projecting
+        rows, cols = np.nonzero(fresh < m)
         if rows.size:
             pts, fac = todo[rows], idx[rows, cols]
             _, w, d2 = closest_point_on_simplices(queries[pts], simplices[fac])
-            d = np.sqrt(d2)
-            order = np.lexsort((d, pts))
-            first = np.ones(len(order), bool)
-            first[1:] = pts[order][1:] != pts[order][:-1]
-            sel = order[first]
+            # nearest candidate of each point: argmin over its row of a dense table
+            table = np.full((len(todo), kk), np.inf)
+            table[rows, cols] = d2
+            pair = np.full((len(todo), kk), -1, dtype=np.int64)
+            pair[rows, cols] = np.arange(len(rows))
+            best = np.argmin(table, axis=1)
+            has = np.isfinite(table[np.arange(len(todo)), best])
+            sel = pair[np.arange(len(todo)), best][has]
             p_sel = pts[sel]
-            better = d[sel] < dist[p_sel]
-            dist[p_sel[better]] = d[sel][better]
+            d_sel = np.sqrt(d2[sel])
+            better = d_sel < dist[p_sel]
+            dist[p_sel[better]] = d_sel[better]
             facet[p_sel[better]] = fac[sel][better]
             weights[p_sel[better]] = w[sel][better]
         last = cdist[:, -1]
         done = (kk >= m) | ~np.isfinite(last) | (last - r_max >= np.minimum(dist[todo], radius))
         todo = todo[~done]
+        k_done = kk
         k *= 2
     outside = dist > radius
     facet[outside] = -1
@@ -293,9 +303,8 @@ class SelfContact:
         self.global_dofs = np.asarray(imap.local_to_global(
             np.arange(self.n_local, dtype=np.int32)), dtype=np.int64)
         cell_dofs = compat.as_array2d(V.dofmap.list)
-        self.degree = {3: 1, 6: 2, 4: 1, 10: 2}.get(cell_dofs.shape[1]) if tdim in (2, 3) else None
-        if self.degree is None or (tdim == 2 and cell_dofs.shape[1] not in (3, 6)) or \
-                (tdim == 3 and cell_dofs.shape[1] not in (4, 10)):
+        self.degree = {(2, 3): 1, (2, 6): 2, (3, 4): 1, (3, 10): 2}.get((tdim, cell_dofs.shape[1]))
+        if self.degree is None:
             raise ValueError("contact supports P1/P2 on triangles and tetrahedra")
 
         mesh.topology.create_connectivity(fdim, tdim)
@@ -375,12 +384,17 @@ class SelfContact:
         self._work_x, self._work_y = fem.Function(V), fem.Function(V)
         self._al_iterations = 0
         self.al_history: list[float] = []
-        self._own = [np.zeros((0, gdim))] * 2
         self._times = {"search_s": 0.0, "gather_scatter_s": 0.0, "update_s": 0.0,
                        "search_total_s": 0.0, "gather_scatter_total_s": 0.0,
                        "update_total_s": 0.0}
         self._counts = {"updates": 0, "skipped": 0, "records_sent": 0, "records_unpruned": 0}
-        self._mark_all_unpaired()
+        self._mark_all_unpaired(self._nodal_normals(self.X))
+
+    @property
+    def update_each_newton_iteration(self) -> bool:
+        """For solvers: search before every Newton iteration (``cfg.update == 'newton'``) or
+        only between solves."""
+        return self.cfg.update == "newton"
 
     # ----------------------------------------------------------------------------------------
     def _split(self, dofs):
@@ -437,22 +451,17 @@ class SelfContact:
         norm = np.linalg.norm(arr, axis=1)
         return arr / np.where(norm > 0, norm, 1.0)[:, None]
 
-    def _mark_all_unpaired(self):
-        x = self.X + self._u.x.array.reshape(-1, self.gdim)[: self.n_local]
+    def _mark_all_unpaired(self, normals):
+        x = self._positions()
         for s in (0, 1):
             pts = self.points[s]
             self._store(s, pts, x[pts], np.zeros(len(pts), bool), None, None, None,
-                        -self._own_normals_fallback(pts, x))
+                        -normals[pts])
         self._coupling = (np.zeros(0, np.int64), np.zeros((0, self.gdim), np.int64),
                           np.zeros((0, self.gdim)))
         self._drop_P()
         self._forward(self.partner, self.normal, self.gap, self.paired, self.multiplier,
                       self.pressure)
-
-    def _own_normals_fallback(self, pts, x):
-        if not hasattr(self, "_last_normals"):
-            self._last_normals = self._nodal_normals(x)
-        return self._last_normals[pts]
 
     def _store(self, s, pts, x_pts, ok, y, n, g, virtual_normal):
         """Write the owned points' partner data; unpaired points get a virtual partner."""
@@ -483,7 +492,6 @@ class SelfContact:
         self._u.x.scatter_forward()
         x = self._positions()
         normals = self._nodal_normals(x)
-        self._last_normals = normals
         t_gather = 0.0
 
         # Bounding boxes of the owned contact points, then of each surface.
@@ -501,14 +509,13 @@ class SelfContact:
         self._counts["updates"] += 1
         if box_distance(glo[0], ghi[0], glo[1], ghi[1]) > self.radius:
             self._counts["skipped"] += 1
-            self._mark_all_unpaired()
+            self._mark_all_unpaired(normals)
             self._finish_timing(t_start, t_gather, 0.0)
             return
 
         # Pack the owned sub-facets of each surface: current x, reference X, nodal normals,
         # global dofs of the nodes; send each rank those near its points of the other surface.
-        nv = self.sub_facets[0].shape[1] if len(self.sub_facets[0]) else \
-            (self.sub_facets[1].shape[1] if len(self.sub_facets[1]) else gdim)
+        nv = gdim  # sub-facets are segments (2-D) or triangles (3-D)
         width = nv * (3 * gdim + 1)
         records, send_index = [], []
         for s_fac in (0, 1):

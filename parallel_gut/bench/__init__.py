@@ -11,6 +11,8 @@ from ..config import ConfigError
 BENCHMARKS = {
     "ep-convergence": "ep_convergence",
     "ep-work-precision": "ep_work_precision",
+    "hertz": "hertz",
+    "contact-search": "contact_search",
 }
 
 
