@@ -11,6 +11,7 @@ from ..config import ConfigError
 BENCHMARKS = {
     "ep-convergence": "ep_convergence",
     "ep-work-precision": "ep_work_precision",
+    "mechanics-solvers": "mechanics_solvers",
     "hertz": "hertz",
     "contact-search": "contact_search",
 }
