@@ -30,6 +30,10 @@ the two surfaces differ by the surfaces' tangential stretch -- 2.3 % in the Hert
 not shrinking with h. With the current area, action = reaction up to discretisation error.
 ``traction_area = 'reference'`` keeps the paper's reading.
 
+Each surface's traction comes from its own gaps (two "half passes"): momentum balance between
+the two surfaces holds only up to discretisation error. Measured in the Hertz benchmark:
+0.1-1.8 % for 4-30 facets across the contact half-width, 11-21 % with only 2.
+
 Direction choice: the traction acts along the opposite surface's normal n_y, not along
 (x - y)/d. At a closest point inside a facet the two agree up to sign; at contact d -> 0 and
 (x - y)/d is undefined, while n_y stays well defined. n_y is interpolated from area-weighted
@@ -380,6 +384,10 @@ class SelfContact:
         self._force_forms = None
         self._tangent_forms: dict = {}
         self._coupling = None  # (rows, cols, weights) of P, global block dofs
+        # global index in the solver's matrix of every local unrolled V dof (n_local, gdim)
+        self._numbering = self.global_dofs[:, None] * gdim + np.arange(gdim)
+        self._coupling_target = (np.zeros((0, gdim), np.int64), np.zeros((0, gdim, gdim),
+                                                                          np.int64))
         self._P = None
         self._work_x, self._work_y = fem.Function(V), fem.Function(V)
         self._al_iterations = 0
@@ -459,6 +467,8 @@ class SelfContact:
                         -normals[pts])
         self._coupling = (np.zeros(0, np.int64), np.zeros((0, self.gdim), np.int64),
                           np.zeros((0, self.gdim)))
+        self._coupling_target = (np.zeros((0, self.gdim), np.int64),
+                                 np.zeros((0, self.gdim, self.gdim), np.int64))
         self._drop_P()
         self._forward(self.partner, self.normal, self.gap, self.paired, self.multiplier,
                       self.pressure)
@@ -516,13 +526,15 @@ class SelfContact:
         # Pack the owned sub-facets of each surface: current x, reference X, nodal normals,
         # global dofs of the nodes; send each rank those near its points of the other surface.
         nv = gdim  # sub-facets are segments (2-D) or triangles (3-D)
-        width = nv * (3 * gdim + 1)
+        width = nv * (4 * gdim + 1)
         records, send_index = [], []
         for s_fac in (0, 1):
             sub = self.sub_facets[s_fac]
             rec = np.concatenate([x[sub].reshape(len(sub), -1), self.X[sub].reshape(len(sub), -1),
                                   normals[sub].reshape(len(sub), -1),
-                                  self.global_dofs[sub].astype(float)], axis=1) \
+                                  self.global_dofs[sub].astype(float),
+                                  self._numbering[sub].reshape(len(sub), -1).astype(float)],
+                                 axis=1) \
                 if len(sub) else np.zeros((0, width))
             records.append(rec)
             flo = x[sub].min(axis=1) if len(sub) else np.zeros((0, gdim))
@@ -540,7 +552,7 @@ class SelfContact:
 
         # Local search: owned points of surface s against the received facets of 1 - s.
         t_search0 = time.perf_counter()
-        rows, cols, wts = [], [], []
+        rows, cols, wts, rows_t, cols_t = [], [], [], [], []
         for s in (0, 1):
             pts = self.points[s]
             rec = received[1 - s]
@@ -552,7 +564,8 @@ class SelfContact:
             fx = rec[:, : nv * gdim].reshape(-1, nv, gdim)
             fX = rec[:, nv * gdim: 2 * nv * gdim].reshape(-1, nv, gdim)
             fn = rec[:, 2 * nv * gdim: 3 * nv * gdim].reshape(-1, nv, gdim)
-            fdofs = np.rint(rec[:, 3 * nv * gdim:]).astype(np.int64)
+            fdofs = np.rint(rec[:, 3 * nv * gdim: 3 * nv * gdim + nv]).astype(np.int64)
+            ftarget = np.rint(rec[:, 3 * nv * gdim + nv:]).astype(np.int64).reshape(-1, nv, gdim)
             facet, w, d = nearest_facets(x_pts, fx, self.radius)
             found = facet >= 0
             fi = np.where(found, facet, 0)
@@ -568,8 +581,13 @@ class SelfContact:
             rows.append(self.global_dofs[pts[ok]])
             cols.append(fdofs[fi[ok]])
             wts.append(w[ok])
+            rows_t.append(self._numbering[pts[ok]])
+            cols_t.append(ftarget[fi[ok]])
         t_search = time.perf_counter() - t_search0
         self._drop_P()
+        self._coupling_target = (
+            np.concatenate(rows_t) if rows_t else np.zeros((0, gdim), np.int64),
+            np.concatenate(cols_t) if cols_t else np.zeros((0, nv, gdim), np.int64))
         self._coupling = (np.concatenate(rows) if rows else np.zeros(0, np.int64),
                           np.concatenate(cols) if cols else np.zeros((0, nv), np.int64),
                           np.concatenate(wts) if wts else np.zeros((0, nv)))
@@ -789,15 +807,55 @@ class SelfContact:
         part[rows] = y.x.array.reshape(-1, self.gdim)[rows]
         self.partner.x.scatter_forward()
 
-    def add_partner_tangent(self, A: PETSc.Mat, u: fem.Function, bc_dofs=None) -> None:
-        """Add -M P (see the module docstring) to the assembled Jacobian ``A`` of a problem
-        whose unknown is ``u`` in V_positions (the same Function given to ``residual``).
-        ``bc_dofs``: local unrolled dofs of Dirichlet conditions, whose rows and columns must
-        stay untouched. Calls A.assemble()."""
+    def set_jacobian_numbering(self, global_indices) -> None:
+        """Where each local unrolled dof of V_positions (owned and ghost, n_local * gdim) sits
+        in the solver's matrix, as global indices: e.g. for a mixed (u, p) space W with
+        ``V, u_map = W.sub(0).collapse()``, ``W.dofmap.index_map.local_to_global(u_map)``.
+        Takes effect at the next update. Default: V's own numbering."""
+        self._numbering = np.asarray(global_indices, dtype=np.int64).reshape(self.n_local,
+                                                                             self.gdim)
+
+    def _target_coupling_matrix(self, A: PETSc.Mat) -> PETSc.Mat:
+        """P in the numbering of ``A`` (see :meth:`set_jacobian_numbering`)."""
+        rows_t, cols_t = self._coupling_target
+        wts = self._coupling[2]
+        (n_rows, N), (n_cols, M) = A.getSizes()
+        rstart = A.getOwnershipRange()[0]
+        nv = cols_t.shape[1] if len(cols_t) else self.gdim
+        local = (rows_t - rstart).ravel()  # (n * gdim,) component rows
+        if len(local) and (local.min() < 0 or local.max() >= n_rows):
+            raise ValueError("contact points must be owned rows of the Jacobian")
+        counts = np.zeros(n_rows, dtype=np.int64)
+        counts[local] = nv
+        indptr = np.concatenate([[0], np.cumsum(counts)]).astype(PETSc.IntType)
+        col = cols_t.transpose(0, 2, 1).reshape(-1, nv)  # (n * gdim, nv): component k of nodes
+        val = np.repeat(wts[:, None, :], self.gdim, axis=1).reshape(-1, nv)
+        order = np.argsort(local, kind="stable")
+        col, val = col[order], val[order]
+        srt = np.argsort(col, axis=1)
+        col = np.take_along_axis(col, srt, 1).ravel().astype(PETSc.IntType)
+        val = np.take_along_axis(val, srt, 1).ravel().astype(PETSc.ScalarType)
+        P = PETSc.Mat().createAIJ(((n_rows, N), (n_cols, M)), csr=(indptr, col, val),
+                                  comm=self.comm)
+        P.assemble()
+        return P
+
+    def add_partner_tangent(self, A: PETSc.Mat, u, bc_dofs=None, test=None, trial=None,
+                            bc_global=None) -> None:
+        """Add -M_g P (see the module docstring) to the assembled Jacobian ``A``; calls
+        A.assemble().
+
+        ``u``: the displacement as used in ``residual`` (a Function on V_positions, or
+        ``ufl.split(w)[0]`` of a mixed state, then ``test``/``trial`` are the matching
+        ``ufl.split`` parts of the mixed test and trial functions and
+        :meth:`set_jacobian_numbering` must have been called). Dirichlet rows and columns
+        stay untouched: ``bc_dofs`` local unrolled V dofs, or ``bc_global`` global indices
+        (owned by this rank) in A's numbering."""
         key = id(u)
         if key not in self._tangent_forms:
             # the partner enters only through g: M_g = dF/dg dg/du_own (not the area term)
-            v, du = ufl.TestFunction(self.V), ufl.TrialFunction(self.V)
+            v = test if test is not None else ufl.TestFunction(self.V)
+            du = trial if trial is not None else ufl.TrialFunction(self.V)
             X = ufl.SpatialCoordinate(self.mesh)
             g = ufl.dot(X + u - self.partner, self.normal)
             arg = self.multiplier + self._K0 * (self._d_tol - g)
@@ -807,14 +865,21 @@ class SelfContact:
             self._tangent_forms[key] = fem.form(M_g)
         M = fem.petsc.assemble_matrix(self._tangent_forms[key])
         M.assemble()
-        C = M.matMult(self.partner_coupling_matrix())
+        P = self._target_coupling_matrix(A)
+        C = M.matMult(P)
         C.scale(-1.0)
         if bc_dofs is not None and len(bc_dofs):
-            mask = fem.Function(self.V)
-            mask.x.array[:] = 1.0
-            mask.x.array[np.asarray(bc_dofs)] = 0.0
-            vec = compat.petsc_vec(mask)
-            C.diagonalScale(vec, vec)
+            bc_dofs = np.asarray(bc_dofs)
+            owned = bc_dofs[bc_dofs < self.n_owned * self.gdim]
+            bc_global = self._numbering.ravel()[owned]
+        if bc_global is not None:
+            mask = C.createVecLeft()
+            mask.set(1.0)
+            mask.setValues(np.asarray(bc_global, dtype=PETSc.IntType),
+                           np.zeros(len(bc_global)))
+            mask.assemble()
+            C.diagonalScale(mask, mask)
+            mask.destroy()
         A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
         indptr, indices, values = C.getValuesCSR()
         rstart = C.getOwnershipRange()[0]
@@ -822,5 +887,5 @@ class SelfContact:
             a, b = indptr[i], indptr[i + 1]
             A.setValues(rstart + int(i), indices[a:b], values[a:b], addv=PETSc.InsertMode.ADD_VALUES)
         A.assemble()
-        M.destroy()
-        C.destroy()
+        for m in (M, P, C):
+            m.destroy()

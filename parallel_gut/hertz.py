@@ -199,9 +199,11 @@ def lame(E, nu):
     return E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
 
 
-class _Newton(NonlinearProblem):
-    """NonlinearProblem plus calls before each residual (partner refresh) and after each
-    Jacobian assembly (the partner tangent)."""
+class ContactNewton(NonlinearProblem):
+    """NonlinearProblem plus calls ``before_residual(state)`` before each residual and
+    Jacobian evaluation (contact: refresh the partner points) and ``after_jacobian(A)``
+    after each Jacobian assembly (contact: add the partner tangent). A stand-in until
+    :class:`parallel_gut.nonlinear.NonlinearProblem` offers these two hooks itself."""
     after_jacobian = None
     before_residual = None
 
@@ -282,8 +284,8 @@ class ElasticContactProblem:
                     "snes_stol": 0.0, "snes_max_it": 60, "ksp_type": "preonly",
                     "pc_type": "lu", "pc_factor_mat_solver_type": "mumps",
                     **(petsc_options or {})}
-        self.problem = _Newton(residual, self.u, self.bcs, prefix=prefix, defaults=defaults,
-                               **hooks)
+        self.problem = ContactNewton(residual, self.u, self.bcs, prefix=prefix,
+                                     defaults=defaults, **hooks)
         if contact_cfg.partner_tangent:
             self.problem.after_jacobian = self._add_partner_tangent
             self.problem.before_residual = self.contact.refresh_partners
@@ -418,7 +420,9 @@ def simulate(cfg: Config, comm, timer: PhaseTimer | None = None) -> dict:
     a, p0 = hertz_line_contact(load, RADIUS_CM, E_star)
     lower = _gather_profile(problem.contact, 1, comm)
     upper = _gather_profile(problem.contact, 0, comm)
+    forces = problem.contact.stats()["contact_force"]
     result = {"E_star_kPa": E_star, "radius_cm": RADIUS_CM, "load": load,
+              "force_imbalance": (forces[0][1] + forces[1][1]) / load if load else 0.0,
               "hertz": {"a_cm": a, "p0_kPa": p0}, "steps": steps, "wall_s": wall,
               "h_cm": hc.mesh_size_contact_cm, "contact": problem.contact.stats(),
               "dofs": problem.V.dofmap.index_map.size_global * 2,

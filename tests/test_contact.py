@@ -112,3 +112,71 @@ def test_one_and_two_ranks_give_the_same_hertz_solution():
             p = p[np.lexsort(np.round(p[:, :2], 9).T[::-1])]
             ok &= s.shape == p.shape and np.allclose(s, p, rtol=1e-8, atol=1e-10)
     assert MPI.COMM_WORLD.bcast(ok, root=0)
+
+
+@pytest.mark.mpi
+def test_partner_tangent_in_a_mixed_space():
+    """The same blocks solved in a mixed (u, p) space (p decoupled: p = 0), the way the
+    mechanics would use the contact: UFL split parts, the matrix numbering of W, Dirichlet
+    rows in W. Newton stays exact and the pressure is the series-spring one."""
+    import ufl
+    from parallel_gut import compat
+    from parallel_gut.contact import SelfContact
+
+    comm = MPI.COMM_WORLD
+    mesh, ct, ft = hertz.two_blocks_mesh(comm, 2, (5, 3), (7, 4), gap=GAP, height=HEIGHT)
+    W = compat.mixed_space(mesh, [("Lagrange", 1, (2,)), ("Lagrange", 1)])
+    state = fem.Function(W)
+    V, u_map = W.sub(0).collapse()
+    u_map = np.asarray(u_map)
+    displacement = fem.Function(V)
+    u, p = ufl.split(state)
+    test, trial = ufl.TestFunction(W), ufl.TrialFunction(W)
+    v, q = ufl.split(test)
+    du, _ = ufl.split(trial)
+    DG0 = compat.function_space(mesh, "DG", 0)
+    lam, mu = fem.Function(DG0), fem.Function(DG0)
+    for tag, (E, nu) in {hertz.UPPER: (E_U, NU_U), hertz.FOUNDATION: (E_L, NU_L)}.items():
+        lam.x.array[ct.find(tag)], mu.x.array[ct.find(tag)] = hertz.lame(E, nu)
+    eps = ufl.sym(ufl.grad(u))
+    sigma = 2 * mu * eps + lam * ufl.tr(eps) * ufl.Identity(2)
+    sc = SelfContact(mesh, ft, (hertz.CONTACT_1, hertz.CONTACT_2), V,
+                     ContactConfig(update="step"), E_U)
+    sc.set_jacobian_numbering(W.dofmap.index_map.local_to_global(u_map.astype(np.int32)))
+    residual = ufl.inner(sigma, ufl.sym(ufl.grad(v))) * ufl.dx + p * q * ufl.dx + \
+        sc.residual(u, v)
+    fdim = 1
+    bcs = []
+    for tag, comp, value in ((hertz.BOTTOM, 1, 0.0), (hertz.TOP, 1, -DELTA), (hertz.TOP, 0, 0.0),
+                             (hertz.SIDES, 0, 0.0)):
+        sub = W.sub(0).sub(comp)
+        dofs = fem.locate_dofs_topological(sub, fdim, ft.find(tag))
+        bcs.append(fem.dirichletbc(fem.Constant(mesh, PETSc.ScalarType(value)), dofs, sub))
+    n_own = W.dofmap.index_map.size_local
+    bc_local = np.concatenate([b.dof_indices()[0] for b in bcs])
+    bc_global = W.dofmap.index_map.local_to_global(bc_local[bc_local < n_own].astype(np.int32))
+
+    def sync(w):
+        displacement.x.array[:] = w.x.array[u_map]
+
+    problem = hertz.ContactNewton(residual, state, bcs, prefix="mixedcontact_",
+                                  defaults={"snes_linesearch_type": "basic", "snes_rtol": 1e-10,
+                                            "snes_atol": 1e-9, "ksp_type": "preonly",
+                                            "pc_type": "lu",
+                                            "pc_factor_mat_solver_type": "mumps"})
+    problem.before_residual = lambda w: (sync(w), sc.refresh_partners(displacement))
+    problem.after_jacobian = lambda A: sc.add_partner_tangent(A, u, test=v, trial=du,
+                                                              bc_global=bc_global)
+    its = 0
+    for _ in range(4):  # pairing rounds (flat surfaces: the first one is final)
+        sync(state)
+        sc.update(displacement)
+        result = problem.solve()
+        assert result.converged
+        its += result.newton_its
+    sync(state)
+    sc.update(displacement)
+    force = sc.stats()["contact_force"]
+    assert force[0][1] == pytest.approx(series_pressure(sc.K0), rel=1e-9)
+    assert force[1][1] == pytest.approx(-series_pressure(sc.K0), rel=1e-9)
+    assert its <= 3 + 3  # exact Newton: two iterations, then converged rounds

@@ -13,7 +13,8 @@ def test_hertz_formulas_are_consistent():
     is Johnson's (4.43) rewritten with the curvature 1/R."""
     a, p0 = hertz.hertz_line_contact(150.0, 5.0 / 3.0, 7000.0)
     x = np.linspace(-a, a, 200001)
-    assert np.trapz(hertz.hertz_pressure(x, a, p0), x) == pytest.approx(150.0, rel=1e-6)
+    trapezoid = getattr(np, "trapezoid", None) or np.trapz  # numpy 2 renamed it
+    assert trapezoid(hertz.hertz_pressure(x, a, p0), x) == pytest.approx(150.0, rel=1e-6)
     assert a ** 2 == pytest.approx(4 * 150.0 * (5.0 / 3.0) / (np.pi * 7000.0))
     E_star = hertz.effective_modulus(7000.0, 0.3, 70000.0, 0.45)
     assert 1 / E_star == pytest.approx(0.91 / 7000.0 + 0.7975 / 70000.0)

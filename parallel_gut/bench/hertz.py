@@ -25,11 +25,10 @@ METHODS = {"penalty": ["contact.augmented_lagrangian=false"],
 
 
 def _summary(method, h, r):
-    upper, lower = r["contact"]["contact_force"]
     return {"method": method, "h": h, "p0_rel_error": r["p0_rel_error"],
             "a_rel_error": r["a_rel_error"], "a_error_over_h": r["a_error_over_h"],
             "max_penetration_over_h": r["max_penetration_over_h"],
-            "force_imbalance": (upper[1] + lower[1]) / r["load"],
+            "force_imbalance": r["force_imbalance"],
             "load": r["load"], "p0_kPa": r["p0_kPa"], "p0_hertz_kPa": r["hertz"]["p0_kPa"],
             "a_cm": r["a_cm"], "a_hertz_cm": r["hertz"]["a_cm"],
             "newton_its": sum(s["newton_its"] for s in r["steps"]),
