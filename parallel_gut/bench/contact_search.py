@@ -60,7 +60,8 @@ def _nearest_nodes_times(comm, sc: contact.SelfContact):
         d_kd, _ = tree.query(queries, distance_upper_bound=sc.radius)
         t_kd += time.perf_counter() - t0
         n_sample = int(min(len(queries), max(1, MAX_BRUTE_PAIRS // max(len(nodes), 1))))
-        fraction = min(fraction, n_sample / max(len(queries), 1))
+        if len(queries):
+            fraction = min(fraction, n_sample / len(queries))
         sample = queries[:n_sample]
         t0 = time.perf_counter()
         _, d_bf = contact.brute_force_nearest_nodes(sample, nodes, chunk=512)
@@ -138,7 +139,9 @@ def _spawn_two_ranks(sizes, out: Path) -> list:
         print(f"bench contact-search: 2-rank run failed ({proc.returncode}): "
               f"{proc.stderr[-2000:]}", flush=True)
         return []
-    return json.loads(target.read_text())["rows"]
+    rows = json.loads(target.read_text())["rows"]
+    target.unlink()  # merged into contact-search.json
+    return rows
 
 
 def utube_fraction(comm) -> dict:
