@@ -333,3 +333,51 @@ def test_robin_reaction_of_rigid_translation():
     exact = rb.eta_min_kPa_cm * area + d_eta * R * (
         along(0, L) * G_full - (along(0, Ll) + along(L - Ll, L)) * G_strip)
     assert eta_area == pytest.approx(exact, rel=0.02)
+
+
+def _u_residual_sum(mech) -> np.ndarray:
+    """Sum over the owned u test functions of the residual, per component (all ranks)."""
+    b = fem.petsc.assemble_vector(fem.form(mech.residual_form))
+    b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+    n_own = mech.W.dofmap.index_map.size_local
+    local = b.array_r[mech._u_map[mech._u_map < n_own]].reshape(-1, 3).sum(axis=0)
+    total = np.empty(3)
+    mech.comm.Allreduce(local, total, op=MPI.SUM)
+    return total
+
+
+@pytest.mark.mpi
+def test_adhesion_springs_act_on_the_adhesion_zone_only():
+    """Rigid translation of a slab whose cells with 1 <= s <= 2 are tagged 'adhesion': the
+    reaction is eta_a times the outer area of that band (4 faces of 1 cm x 1 cm) times u0."""
+    gcfg = config.GeometryConfig(kind="slab", slab=config.SlabGeometry(
+        length_cm=4.0, width_cm=1.0, cells_along=8, cells_across=2),
+        zones=[config.Zone(kind="adhesion", s_start_cm=1.0, s_end_cm=2.0)])
+    domain = geometry.build(gcfg, MPI.COMM_WORLD)
+    cfg = mechanics_config()
+    mech = Mechanics(domain, cfg)
+    assert np.allclose(sorted(set(mech.material.mu.x.array)), [2.5, 3.1])  # Table 4 zone
+    u0 = np.array([0.02, 0.01, -0.03])
+    mech.state.x.array[mech._u_map] = np.tile(u0, len(mech._u_map) // 3)
+    reaction = _u_residual_sum(mech)
+    assert np.allclose(reaction, cfg.robin.eta_adhesion_kPa_cm * 4.0 * u0, rtol=1e-12, atol=0)
+
+
+@pytest.mark.mpi
+def test_lumen_pressure_resultant():
+    """Follower pressure p0 on the lumen at u = 0: the resultant int p0 N dA over the open
+    lumen surface equals p0 times the area vectors of the two end openings, -2 pi r_in^2 y
+    (the faceted openings, ~16-gons of radius 0.7 cm, are 2.3 % smaller than the circles)."""
+    cfg = config.load("ep-tube")
+    domain = geometry.build(cfg.geometry, MPI.COMM_WORLD)
+    mcfg = cfg.mechanics
+    mcfg.robin.enabled = False
+    mcfg.linear_solver = "direct"
+    mcfg.lumen_pressure_kPa = 1.5
+    mech = Mechanics(domain, mcfg)
+    mech._apply_fraction(1.0)
+    r_in = cfg.geometry.tube.outer_radius_cm - cfg.geometry.tube.wall_thickness_cm
+    expected = 1.5 * 2 * np.pi * r_in**2 * np.array([0.0, -1.0, 0.0])
+    reaction = _u_residual_sum(mech)
+    assert abs(reaction[0]) + abs(reaction[2]) < 1e-10 * abs(reaction[1])
+    assert reaction[1] == pytest.approx(expected[1], rel=0.04)

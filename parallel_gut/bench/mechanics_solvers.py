@@ -24,10 +24,10 @@ from ..mechanics import Mechanics
 from .common import prepare, pyplot, save
 
 NAME = "mechanics-solvers"
-SIZES = {"P1-P1": (0.35, 0.25, 0.18, 0.12), "P2-P1": (0.5, 0.35, 0.25)}
+SIZES = {"P1-P1": (0.35, 0.25, 0.18, 0.12), "P2-P1": (0.5, 0.35, 0.25, 0.18)}
 QUICK_SIZES = {"P1-P1": (0.6, 0.5, 0.4), "P2-P1": (0.8, 0.7, 0.6)}
 SOLVERS = ("direct", "fieldsplit")
-DIRECT_MAX_DOFS = 150_000
+DIRECT_MAX_DOFS = 200_000
 
 
 def _one(domain, cfg, element: str, solver: str) -> dict:
