@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from dolfinx import fem
 from mpi4py import MPI
 from scipy.spatial import cKDTree
 
@@ -78,7 +79,7 @@ def measure(comm, n_points: int) -> dict:
     V = compat.function_space(mesh, "Lagrange", 1, (3,))
     sc = contact.SelfContact(mesh, ft, (contact.CONTACT_1, contact.CONTACT_2), V,
                              ContactConfig(), stiffness_kPa=1000.0)
-    u = __import__("dolfinx").fem.Function(V)
+    u = fem.Function(V)
     u.interpolate(lambda x: np.vstack([0 * x[0], 0 * x[0], np.where(
         x[2] > 0.105, -0.012 + 0.004 * np.sin(15 * x[0]) * np.cos(11 * x[1]), 0.0)]))
     u.x.scatter_forward()
