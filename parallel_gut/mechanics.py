@@ -42,6 +42,9 @@ after :attr:`Mechanics.displacement` holds the current displacement; if the obje
 ``augmented_lagrangian_update(displacement)`` (returns whether another solve is needed) and
 optionally ``outer_loop_needed()``, converged solves are wrapped in an Uzawa loop (at most
 ``contact.max_outer_iterations``, or ``al_max_iterations`` of its ``cfg``, default 10).
+``contact`` may also be a factory ``contact(V) -> object``, called with the collapsed
+displacement space V that ``displacement`` lives on (a freshly created vector space numbers
+its dofs differently, so contact data must be built on this one).
 """
 from __future__ import annotations
 
@@ -204,6 +207,9 @@ class Mechanics:
         self._p0_target = cfg.lumen_pressure_kPa
         self.s_nodes = domain.centreline.locate(self.P1.tabulate_dof_coordinates())["s"]
 
+        if contact is not None and not hasattr(contact, "residual") and callable(contact):
+            # a factory: the contact points must live on this collapsed displacement space
+            self.contact = contact = contact(self.V)
         self.fibres = fibres if fibres is not None else fibre_fields.from_centreline(
             domain, cfg.omega_deg)
         self.material = material if material is not None else Material(

@@ -122,8 +122,14 @@ def test_contact_hooks():
 
     cfg2 = config.MechanicsConfig()
     cfg2.robin.enabled = False
-    contact = SpringContact(domain, k, outer=2)
-    mech = Mechanics(domain, cfg2, contact=contact)
+    made = []
+
+    def factory(V):                    # the contact is built on the collapsed u space
+        made.append(V)
+        return SpringContact(domain, k, outer=2)
+    mech = Mechanics(domain, cfg2, contact=factory)
+    contact = mech.contact
+    assert made == [mech.V] and isinstance(contact, SpringContact)
     activate(mech)
     report = mech.solve()
     assert np.max(np.abs(mech.displacement.x.array - robin.displacement.x.array)) < 1e-8
