@@ -86,7 +86,8 @@ def _dofs(mesh, element: str) -> int:
 
 def _line(row) -> str:
     if row.get("skipped"):
-        return f"{row['element']} {row['solver']:>10} h={row['h_cm']:.2f}: skipped ({row['skipped']})"
+        return (f"{row['element']} {row['solver']:>10} h={row['h_cm']:.2f}: "
+                f"skipped ({row['skipped']})")
     return (f"{row['element']} {row['solver']:>10} h={row['h_cm']:.2f} dofs={row['dofs']:7d} "
             f"Newton {row['newton_its']:2d} Krylov/Newton {row['krylov_its_per_newton']:6.1f} "
             f"solve {row['wall_s']:7.2f} s (setup {row['setup_s']:.2f} s)")
@@ -103,8 +104,8 @@ def _crossover(runs) -> dict:
         rows = []
         for h, p in sorted(pairs.items(), key=lambda kv: -kv[0]):
             if "direct" in p and "fieldsplit" in p:
-                rows.append({"dofs": p["fieldsplit"]["dofs"],
-                             "speedup_fieldsplit": p["direct"]["wall_s"] / p["fieldsplit"]["wall_s"]})
+                speedup = p["direct"]["wall_s"] / p["fieldsplit"]["wall_s"]
+                rows.append({"dofs": p["fieldsplit"]["dofs"], "speedup_fieldsplit": speedup})
         faster = [r["dofs"] for r in rows if r["speedup_fieldsplit"] > 1.0]
         result[element] = {"sizes": rows, "fieldsplit_faster_from_dofs": min(faster) if faster
                            else None}
