@@ -236,13 +236,13 @@ class PrescribedActivation:
                          min=0.0)
     edge_cm: float = _f(0.5, "width of the smooth (cosine) edges of the band [cm]", min=0.0)
 
-
     def __post_init__(self):
         if self.s_end_cm <= self.s_start_cm:
             raise ConfigError("mechanics.prescribed.s_end_cm: must exceed s_start_cm "
                               f"({self.s_end_cm} <= {self.s_start_cm})")
 
 @dataclass
+
 class IncrementConfig:
     """Load/activation increments between two equilibria, cut back on SNES divergence."""
     initial_fraction: float = _f(1.0, "first increment as a fraction of the whole step [-]",
