@@ -37,8 +37,14 @@ lists the SNES reasons.
 
 Contact (optional, duck-typed): ``contact.residual(u, v)`` is added to R_u before the
 Jacobian is derived; ``contact.update(displacement)`` is called before every Newton solve
-(and before every Newton iteration if ``contact.update_each_newton_iteration`` is true),
-after :attr:`Mechanics.displacement` holds the current displacement; if the object has
+(and before every Newton iteration if ``contact.update_each_newton_iteration`` is true or
+``contact.cfg.update == "newton"``), after :attr:`Mechanics.displacement` holds the current
+displacement. Otherwise the pairing is frozen per solve and the solve is repeated (at most
+``contact.cfg.max_pairing_iterations`` times) until the residual with the new pairing is
+converged. With ``contact.cfg.partner_tangent`` and ``add_partner_tangent`` /
+``refresh_partners`` / ``set_jacobian_numbering`` available, the partner side of the
+contact linearisation is added to the assembled Jacobian (in W's numbering) and the partner
+points move with the displacement inside a solve, so Newton stays exact. If the object has
 ``augmented_lagrangian_update(displacement)`` (returns whether another solve is needed) and
 optionally ``outer_loop_needed()``, converged solves are wrapped in an Uzawa loop (at most
 ``contact.max_outer_iterations``, or ``al_max_iterations`` of its ``cfg``, default 10).
@@ -114,6 +120,7 @@ class StepReport:
     newton_its: int = 0             # over all solves of the step (failed ones included)
     krylov_its: int = 0
     outer_iterations: int = 0       # Uzawa iterations (contact)
+    pairing_rounds: int = 0         # Newton solves with a fresh contact pairing
     wall_s: float = 0.0
     failures: list = field(default_factory=list)    # "fraction 0.5 -> 1: DIVERGED_..." lines
     residual_norms: list = field(default_factory=list)  # of the last converged solve
@@ -294,15 +301,45 @@ class Mechanics:
         set_default_options(self.prefix, defaults)
         pc_type = PETSc.Options().getString(self.prefix + "pc_type", "")
         self.uses_fieldsplit = pc_type == "fieldsplit"
-        hook = None
-        if self.contact is not None and getattr(self.contact, "update_each_newton_iteration",
-                                                False):
-            hook = lambda state: self._update_contact()  # noqa: E731
         self.problem = NonlinearProblem(
             self.residual_form, self.state, self.bcs, jacobian=self.jacobian_form,
-            prefix=self.prefix, defaults=defaults, before_iteration=hook,
+            prefix=self.prefix, defaults=defaults,
             configure_pc=self._configure_fieldsplit if self.uses_fieldsplit else None,
-            pc_addition=self.pressure_mass_form if self.uses_fieldsplit else None)
+            pc_addition=self.pressure_mass_form if self.uses_fieldsplit else None,
+            **self._contact_hooks())
+
+    def _contact_hooks(self) -> dict:
+        """NonlinearProblem hooks for the contact: the search before every Newton iteration
+        (``cfg.update == 'newton'``), and the partner-side tangent with partner points that
+        move with the displacement inside a linearisation (``cfg.partner_tangent``)."""
+        contact = self.contact
+        self._pairing_rounds = 1
+        if contact is None:
+            return {}
+        ccfg = getattr(contact, "cfg", None)
+        hooks = {}
+        if getattr(contact, "update_each_newton_iteration", False) or \
+                getattr(ccfg, "update", "") == "newton":
+            hooks["before_iteration"] = lambda state: self._update_contact()
+        else:  # pairing frozen per solve, solves repeated until the pairing settles
+            self._pairing_rounds = int(getattr(ccfg, "max_pairing_iterations", 1))
+        if hasattr(contact, "add_partner_tangent") and getattr(ccfg, "partner_tangent", False):
+            imap = self.W.dofmap.index_map
+            contact.set_jacobian_numbering(imap.local_to_global(self._u_map.astype(np.int32)))
+            n_own = imap.size_local
+            bc_local = (np.concatenate([b.dof_indices()[0] for b in self.bcs]) if self.bcs
+                        else np.zeros(0, dtype=np.int32))
+            bc_global = imap.local_to_global(bc_local[bc_local < n_own].astype(np.int32))
+            v, dw = ufl.TestFunction(self.W), ufl.TrialFunction(self.W)
+            test, trial = ufl.split(v)[0], ufl.split(dw)[0]
+
+            def refresh(state):
+                self._sync()
+                contact.refresh_partners(self.displacement)
+            hooks["before_evaluation"] = refresh
+            hooks["after_jacobian_assembly"] = lambda A: contact.add_partner_tangent(
+                A, self.u_ufl, test=test, trial=trial, bc_global=bc_global)
+        return hooks
 
     def _configure_fieldsplit(self, pc: PETSc.PC) -> None:
         """(u, p) index sets in the mixed numbering; rigid-body modes on the u split."""
@@ -378,11 +415,27 @@ class Mechanics:
         self.contact.update(self.displacement)
 
     def _newton(self, report: StepReport):
-        if self.contact is not None:
+        """One Newton solve; with contact, the search first, and in the per-solve pairing mode
+        repeated solves until the residual with the new pairing is converged."""
+        if self.contact is None:
+            result = self.problem.solve()
+            report.newton_its += result.newton_its
+            report.krylov_its += result.krylov_its
+            return result
+        rtol, atol = self.problem.snes.getTolerances()[:2]
+        reference = None
+        for k in range(self._pairing_rounds):
             self._update_contact()
-        result = self.problem.solve()
-        report.newton_its += result.newton_its
-        report.krylov_its += result.krylov_its
+            if k > 0 and self.problem.residual_norm() <= max(rtol * reference, atol):
+                break
+            if reference is None:
+                reference = self.problem.residual_norm()
+            result = self.problem.solve()
+            report.newton_its += result.newton_its
+            report.krylov_its += result.krylov_its
+            report.pairing_rounds += 1
+            if not result.converged:
+                break
         return result
 
     def solve(self) -> StepReport:
@@ -490,6 +543,41 @@ class Mechanics:
 
     def dofs(self) -> int:
         return self.W.dofmap.index_map.size_global * self.W.dofmap.index_map_bs
+
+    def checkpoint(self) -> tuple[dict, dict]:
+        """(owned arrays, scalars) that :meth:`restore` needs to continue exactly: the
+        state, the accepted activation and lumen pressure, the contact multipliers."""
+        n_w = self.W.dofmap.index_map.size_local * self.W.dofmap.index_map_bs
+        n_p1 = self.P1.dofmap.index_map.size_local
+        arrays = {"state": self.state.x.array[:n_w].copy(),
+                  "gamma_l": self._gamma_accepted[0][:n_p1].copy(),
+                  "gamma_c": self._gamma_accepted[1][:n_p1].copy()}
+        if self.contact is not None and hasattr(self.contact, "multiplier"):
+            m = self.contact.multiplier
+            arrays["contact_multiplier"] = m.x.array[:m.function_space.dofmap.index_map.size_local].copy()
+        return arrays, {"lumen_pressure_kPa": float(self._p0_accepted), "totals": dict(self.totals)}
+
+    def restore(self, arrays: dict, meta: dict) -> None:
+        n_w = self.W.dofmap.index_map.size_local * self.W.dofmap.index_map_bs
+        self.state.x.array[:n_w] = arrays["state"]
+        self.state.x.scatter_forward()
+        accepted = []
+        for name in ("gamma_l", "gamma_c"):
+            fn = fem.Function(self.P1)
+            fn.x.array[:len(arrays[name])] = arrays[name]
+            fn.x.scatter_forward()
+            accepted.append(fn.x.array.copy())
+        self._gamma_accepted = tuple(accepted)
+        self._gamma_target = tuple(a.copy() for a in accepted)
+        self.gamma_l.x.array[:], self.gamma_c.x.array[:] = accepted
+        self._p0_accepted = self._p0_target = meta["lumen_pressure_kPa"]
+        self.lumen_pressure.value = self._p0_accepted
+        if "contact_multiplier" in arrays and self.contact is not None:
+            m = self.contact.multiplier
+            m.x.array[:len(arrays["contact_multiplier"])] = arrays["contact_multiplier"]
+            m.x.scatter_forward()
+        self.totals.update(meta["totals"])
+        self._sync()
 
     def stats(self) -> dict:
         t = dict(self.totals)

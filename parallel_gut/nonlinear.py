@@ -9,7 +9,11 @@ only supplies defaults that the user's options override.
 Hooks let other parts of the model take part without reaching into SNES:
 ``before_iteration(state)`` runs before each Newton iteration (e.g. a contact search with
 the pairing then frozen for that linearisation), and ``configure_pc(pc)`` sets up what needs
-objects rather than options (fieldsplit index sets, near-nullspaces). ``pc_addition`` is an
+objects rather than options (fieldsplit index sets, near-nullspaces);
+``before_evaluation(state)`` runs before every residual and Jacobian evaluation, once the
+trial point is in ``state`` (e.g. moving contact partner points with the displacement), and
+``after_jacobian_assembly(A)`` after every Jacobian assembly (e.g. adding a contact tangent
+that UFL cannot express; it may add nonzeros). ``pc_addition`` is an
 optional constant bilinear form added to the Jacobian in the preconditioning matrix only,
 P = J + M (e.g. a pressure mass matrix for a Schur-complement preconditioner); the Krylov
 operator stays the exact Jacobian.
@@ -60,7 +64,7 @@ class NonlinearProblem:
 
     def __init__(self, residual, state: fem.Function, bcs=(), jacobian=None, prefix="mech_",
                  defaults: dict | None = None, before_iteration=None, configure_pc=None,
-                 pc_addition=None):
+                 pc_addition=None, before_evaluation=None, after_jacobian_assembly=None):
         self.state = state
         self.bcs = list(bcs)
         self.prefix = prefix
@@ -80,6 +84,8 @@ class NonlinearProblem:
             fem.petsc.assemble_matrix(self.P, self.a, bcs=self.bcs)  # fixes P's pattern
             self.P.assemble()
         self.before_iteration = before_iteration
+        self._before_evaluation = before_evaluation
+        self._after_jacobian_assembly = after_jacobian_assembly
         set_default_options(prefix, {"snes_type": "newtonls", "snes_linesearch_type": "bt",
                                      "snes_rtol": 1e-9, "snes_atol": 1e-10, "snes_max_it": 30,
                                      "ksp_type": "preonly", "pc_type": "lu",
@@ -104,6 +110,8 @@ class NonlinearProblem:
 
     def _residual(self, snes, x, b) -> None:
         self._copy_in(x)
+        if self._before_evaluation is not None:
+            self._before_evaluation(self.state)
         with b.localForm() as local:
             local.set(0.0)
         fem.petsc.assemble_vector(b, self.L)
@@ -113,11 +121,19 @@ class NonlinearProblem:
 
     def _jacobian(self, snes, x, A, P) -> None:
         self._copy_in(x)
+        if self._before_evaluation is not None:
+            self._before_evaluation(self.state)
         A.zeroEntries()
         fem.petsc.assemble_matrix(A, self.a, bcs=self.bcs)
         A.assemble()
+        if self._after_jacobian_assembly is not None:
+            self._after_jacobian_assembly(A)
         if self.M_pc is not None and P.handle != A.handle:
-            A.copy(P, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+            if self._after_jacobian_assembly is None:
+                A.copy(P, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+            else:  # the hook may have added nonzeros to A
+                P.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
+                A.copy(P, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
             P.axpy(1.0, self.M_pc, structure=PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
 
     def residual_norm(self) -> float:
