@@ -303,10 +303,11 @@ class ContactConfig:
     al_tolerance_cm: float = _f(0.0, "largest accepted gap violation max(d_tol - g) of the "
                                 "augmented Lagrangian [cm]; 0 = 1 % of h", min=0.0)
     al_max_iterations: int = _f(20, "most Uzawa multiplier updates per load step", min=1)
-    update: str = _f("newton", "when the search runs: 'newton' (before every Newton "
-                     "iteration, pairing frozen within each linearisation) or 'step' (between "
-                     "Newton solves, repeated until the residual with the new pairing is "
-                     "converged)", choices=("newton", "step"))
+    update: str = _f("step", "when the search runs: 'step' (before each Newton solve; the "
+                     "solve is repeated until the new pairing no longer changes the gaps) or "
+                     "'newton' (before every Newton iteration, pairing frozen within each "
+                     "linearisation; needs the partner tangent to converge, see docs/contact.md)",
+                     choices=("newton", "step"))
     partner_tangent: bool = _f(True, "add the partner-side tangent -dF/du_partner to the "
                                "Jacobian (solvers that support it; without it Newton only "
                                "sees each point's own penalty stiffness)")
@@ -316,8 +317,11 @@ class ContactConfig:
                             "(Cauchy: equal and opposite forces at a spatial point) or per "
                             "unit 'reference' area (the paper's P_N)",
                             choices=("current", "reference"))
-    max_pairing_iterations: int = _f(10, "update = 'step': most search + solve rounds per "
+    max_pairing_iterations: int = _f(20, "update = 'step': most search + solve rounds per "
                                      "load step", min=1)
+    pairing_tolerance_cm: float = _f(0.0, "a solve is repeated while the new pairing changes a "
+                                     "load-carrying gap by more than this [cm] (the pressure "
+                                     "error is about K0 times it); 0 = 1e-4 h", min=0.0)
 
 
 # --------------------------------------------------------------------------------------------

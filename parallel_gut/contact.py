@@ -362,6 +362,7 @@ class SelfContact:
         self.d_tol = cfg.d_tol_cm
         self.radius = cfg.search_radius_cm or (cfg.d_tol_cm + 2.0 * self.h)
         self.al_tolerance = cfg.al_tolerance_cm or 0.01 * self.h
+        self.pairing_tolerance = cfg.pairing_tolerance_cm or 1e-4 * self.h
         self.virtual_gap = 10.0 * self.radius + self.d_tol
 
         # Nodal data, frozen within a linearisation.
@@ -390,12 +391,15 @@ class SelfContact:
                                                                           np.int64))
         self._P = None
         self._work_x, self._work_y = fem.Function(V), fem.Function(V)
-        self._al_iterations = 0
+        self._outer_iterations = 0
+        self._checked_spaces: set = set()
         self.al_history: list[float] = []
+        self.al_converged = True
         self._times = {"search_s": 0.0, "gather_scatter_s": 0.0, "update_s": 0.0,
                        "search_total_s": 0.0, "gather_scatter_total_s": 0.0,
-                       "update_total_s": 0.0}
-        self._counts = {"updates": 0, "skipped": 0, "records_sent": 0, "records_unpruned": 0}
+                       "update_total_s": 0.0, "refresh_total_s": 0.0, "tangent_total_s": 0.0}
+        self._counts = {"updates": 0, "skipped": 0, "records_sent": 0, "records_unpruned": 0,
+                        "refreshes": 0, "tangents": 0}
         self._mark_all_unpaired(self._nodal_normals(self.X))
 
     @property
@@ -425,6 +429,20 @@ class SelfContact:
         sub = np.stack([np.stack([v0, m01, m02], 1), np.stack([m01, v1, m12], 1),
                         np.stack([m02, m12, v2], 1), np.stack([m01, m12, m02], 1)], axis=1)
         return sub.reshape(-1, 3)
+
+    def _check_space(self, function) -> None:
+        """A displacement must use V_positions' dof numbering (a freshly created or
+        differently collapsed space numbers its dofs differently)."""
+        space = function.function_space
+        if space is self.V or id(space) in self._checked_spaces:
+            return
+        same = np.array_equal(compat.as_array2d(space.dofmap.list),
+                              compat.as_array2d(self.V.dofmap.list)) and \
+            space.dofmap.index_map_bs == self.V.dofmap.index_map_bs
+        if not self.comm.allreduce(same, op=MPI.LAND):
+            raise ValueError("the displacement's dof numbering differs from V_positions': "
+                             "build SelfContact on the solver's (collapsed) displacement space")
+        self._checked_spaces.add(id(space))
 
     def _drop_P(self):
         if getattr(self, "_P", None) is not None:
@@ -498,6 +516,7 @@ class SelfContact:
         """Contact search at ``displacement`` (a Function on V_positions); collective."""
         t_start = time.perf_counter()
         comm, gdim = self.comm, self.gdim
+        self._check_space(displacement)
         self._u.x.array[:] = displacement.x.array
         self._u.x.scatter_forward()
         x = self._positions()
@@ -660,41 +679,71 @@ class SelfContact:
         return -p * self.area_ratio(u) * ufl.dot(self.normal, v) * self.ds(self.surface_tags)
 
     # ----------------------------------------------------------------------------------------
+    @property
+    def max_outer_iterations(self) -> int:
+        """Most outer iterations (solves after the first) a solver should allow per step."""
+        cfg = self.cfg
+        return cfg.al_max_iterations if cfg.augmented_lagrangian else cfg.max_pairing_iterations
+
     def augmented_lagrangian_update(self, displacement: fem.Function) -> bool:
-        """One Uzawa step at a converged ``displacement``: search, then if the largest gap
-        violation max(d_tol - g)_+ exceeds the tolerance, lambda <- <lambda + K0 (d_tol - g)>_+
-        at every paired point. Returns True while another solve is needed (False once the
-        violation is within tolerance or after al_max_iterations updates)."""
+        """The outer loop around converged solves; returns True while another solve is needed.
+
+        1. Search at the converged ``displacement``. If the new pairing changes a gap that
+           carries (or would carry) traction by more than ``pairing_tolerance`` against the
+           gap the solve converged with, the solve used a stale pairing: solve again.
+        2. With ``augmented_lagrangian``, once the pairing is consistent: the Uzawa step
+           lambda <- <lambda + K0 (d_tol - g)>_+ at every paired point, unless its size max |new lambda - lambda| / K0 (in cm: the
+           penetration, or the separation of a point that still carries pressure) is within
+           the AL tolerance; ``al_history`` records that size. Without it the multipliers
+           stay zero (pure penalty).
+        After ``max_outer_iterations`` it returns False (``al_converged`` says whether the
+        loop had converged)."""
+        gdim = self.gdim
+        pts = np.concatenate(self.points)
+        q = self.v2q[pts]
+        self._check_space(displacement)
+        x = self.X[pts] + displacement.x.array.reshape(-1, gdim)[pts]
+        frozen = np.einsum("ij,ij->i", x - self.partner.x.array.reshape(-1, gdim)[pts],
+                           self.normal.x.array.reshape(-1, gdim)[pts])
         self.update(displacement)
-        violation = self._violation()
-        self.al_history.append(violation)
-        if violation <= self.al_tolerance or self._al_iterations >= self.cfg.al_max_iterations:
-            self.al_converged = violation <= self.al_tolerance
-            self._al_iterations = 0
-            return False
+        g_new = self.gap.x.array[q]
+        acting = np.minimum(frozen, g_new) < self.d_tol + self.al_tolerance
+        change = float(np.max(np.abs(g_new - frozen)[acting], initial=0.0))
+        pairing_changed = self.comm.allreduce(change, op=MPI.MAX) > self.pairing_tolerance
         lam = self.multiplier.x.array
-        for s in (0, 1):
-            q = self.v2q[self.points[s]]
-            ok = self.paired.x.array[q] > 0.5
-            lam[q] = np.where(ok, np.maximum(lam[q] + self.K0 * (self.d_tol - self.gap.x.array[q]),
-                                             0.0), 0.0)
-            self.pressure.x.array[q] = lam[q]
-        self._forward(self.multiplier, self.pressure)
-        self._al_iterations += 1
+        ok = self.paired.x.array[q] > 0.5
+        new_lam = np.where(ok, np.maximum(lam[q] + self.K0 * (self.d_tol - g_new), 0.0), 0.0)
+        step = float(np.max(np.abs(new_lam - lam[q]), initial=0.0)) / self.K0
+        step = self.comm.allreduce(step, op=MPI.MAX)
+        multipliers_changed = False
+        if self.cfg.augmented_lagrangian and not pairing_changed:
+            # Uzawa only on a solve with a consistent pairing: multipliers taken from gaps
+            # of a stale pairing overshoot and the loop oscillates
+            self.al_history.append(step)
+            if step > self.al_tolerance:
+                lam[q] = new_lam
+                self.pressure.x.array[q] = new_lam
+                self._forward(self.multiplier, self.pressure)
+                multipliers_changed = True
+        need = pairing_changed or multipliers_changed
+        if need and self._outer_iterations >= self.max_outer_iterations:
+            self.al_converged = False
+            self._outer_iterations = 0
+            return False
+        if not need:
+            self.al_converged = True
+            self._outer_iterations = 0
+            return False
+        self._outer_iterations += 1
         return True
 
     def reset_multipliers(self) -> None:
         self.multiplier.x.array[:] = 0.0
-        self._al_iterations = 0
+        self._outer_iterations = 0
 
     def _owned_values(self):
         q = np.concatenate([self.v2q[p] for p in self.points])
         return self.gap.x.array[q], self.paired.x.array[q] > 0.5, self.pressure.x.array[q]
-
-    def _violation(self) -> float:
-        g, ok, _ = self._owned_values()
-        local = float(np.max(self.d_tol - g[ok], initial=0.0))
-        return self.comm.allreduce(max(local, 0.0), op=MPI.MAX)
 
     # ----------------------------------------------------------------------------------------
     def _contact_forces(self):
@@ -745,6 +794,8 @@ class SelfContact:
             "update_wall_s": float(tmax[2]),
             "search_wall_total_s": self._times["search_total_s"],
             "update_wall_total_s": self._times["update_total_s"],
+            "refresh_wall_total_s": self._times["refresh_total_s"],
+            "tangent_wall_total_s": self._times["tangent_total_s"],
             **self._counts,
         }
 
@@ -797,6 +848,7 @@ class SelfContact:
         (partner facets, weights, normals) of the last update: what makes the residual
         consistent with :meth:`add_partner_tangent` inside one linearisation. One MatMult;
         collective."""
+        t0 = time.perf_counter()
         P = self.partner_coupling_matrix()
         position = self._work_x
         position.x.array[:] = self.X.ravel() + displacement.x.array
@@ -806,6 +858,8 @@ class SelfContact:
         part = self.partner.x.array.reshape(-1, self.gdim)
         part[rows] = y.x.array.reshape(-1, self.gdim)[rows]
         self.partner.x.scatter_forward()
+        self._times["refresh_total_s"] += time.perf_counter() - t0
+        self._counts["refreshes"] += 1
 
     def set_jacobian_numbering(self, global_indices) -> None:
         """Where each local unrolled dof of V_positions (owned and ghost, n_local * gdim) sits
@@ -851,6 +905,7 @@ class SelfContact:
         :meth:`set_jacobian_numbering` must have been called). Dirichlet rows and columns
         stay untouched: ``bc_dofs`` local unrolled V dofs, or ``bc_global`` global indices
         (owned by this rank) in A's numbering."""
+        t0 = time.perf_counter()
         key = id(u)
         if key not in self._tangent_forms:
             # the partner enters only through g: M_g = dF/dg dg/du_own (not the area term)
@@ -880,12 +935,12 @@ class SelfContact:
             mask.assemble()
             C.diagonalScale(mask, mask)
             mask.destroy()
-        A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
-        indptr, indices, values = C.getValuesCSR()
-        rstart = C.getOwnershipRange()[0]
-        for i in np.nonzero(np.diff(indptr))[0]:
-            a, b = indptr[i], indptr[i + 1]
-            A.setValues(rstart + int(i), indices[a:b], values[a:b], addv=PETSc.InsertMode.ADD_VALUES)
+        # Entries outside A's preallocated pattern: inserting them one by one costs O(nnz)
+        # each (15 s for 3e3 rows on the U-tube); AXPY with a different pattern merges the
+        # two patterns once, keeping A's layouts (and local-to-global maps).
+        A.axpy(1.0, C, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
         A.assemble()
         for m in (M, P, C):
             m.destroy()
+        self._times["tangent_total_s"] += time.perf_counter() - t0
+        self._counts["tangents"] += 1

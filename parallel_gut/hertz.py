@@ -304,7 +304,7 @@ class ElasticContactProblem:
             if not self._solve_pairing(info):
                 info["converged"] = False
                 break
-            if not cfg.augmented_lagrangian or not c.augmented_lagrangian_update(self.u):
+            if not c.augmented_lagrangian_update(self.u):  # multipliers / stale pairing
                 break
             info["al_iterations"] += 1
         info["al_history"] = list(c.al_history)

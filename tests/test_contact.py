@@ -180,3 +180,36 @@ def test_partner_tangent_in_a_mixed_space():
     assert force[0][1] == pytest.approx(series_pressure(sc.K0), rel=1e-9)
     assert force[1][1] == pytest.approx(-series_pressure(sc.K0), rel=1e-9)
     assert its <= 3 + 3  # exact Newton: two iterations, then converged rounds
+
+
+@pytest.mark.mpi
+def test_outer_loop_without_partner_tangent_reaches_the_same_state():
+    """The mechanics' way: search before each solve, own-side tangent only, then
+    ``augmented_lagrangian_update`` as the outer loop (re-solve while the pairing is stale,
+    Uzawa once it is consistent). On a curved contact it needs many more solves than with
+    the partner tangent, but reaches the same state (load to 1e-3, penetration <= tol)."""
+    comm = MPI.COMM_WORLD
+    hc = config.load("hertz", ["hertz.mesh_size_contact_cm=0.1"]).hertz
+    mesh, ct, ft = hertz.hertz_mesh(hc, comm)
+    E_star = hertz.effective_modulus(7000.0, 0.3, 70000.0, 0.45)
+    results = {}
+    for tangent in (True, False):
+        cfg = ContactConfig(partner_tangent=tangent, augmented_lagrangian=True,
+                            al_max_iterations=60, max_pairing_iterations=60)
+        delta = fem.Constant(mesh, PETSc.ScalarType(-0.125))
+        problem = hertz.ElasticContactProblem(
+            mesh, ct, ft, {hertz.UPPER: (7000.0, 0.3), hertz.FOUNDATION: (70000.0, 0.45)},
+            [(hertz.BOTTOM, None, 0.0), (hertz.TOP, 0, 0.0), (hertz.TOP, 1, delta)], cfg,
+            E_star, cell_size_cm=0.1, prefix=f"outer{int(tangent)}_")
+        sc = problem.contact
+        sc.update(problem.u)
+        solves = [problem.problem.solve()]
+        while sc.augmented_lagrangian_update(problem.u):
+            sc.update(problem.u)
+            solves.append(problem.problem.solve())
+        assert all(r.converged for r in solves) and sc.al_converged
+        assert sc.stats()["max_penetration_cm"] <= sc.al_tolerance
+        results[tangent] = (-problem.reaction(hertz.TOP)[1], len(solves))
+    (load_t, solves_t), (load_n, solves_n) = results[True], results[False]
+    assert load_n == pytest.approx(load_t, rel=1e-3)
+    assert solves_n > solves_t

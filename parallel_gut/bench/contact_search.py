@@ -155,13 +155,16 @@ def utube_fraction(comm) -> dict:
         from ..mechanics import Mechanics
     except Exception as err:  # pragma: no cover - depends on the state of the checkout
         return {"available": False, "reason": f"mechanics not importable: {err}"}
-    degree = 2 if cfg.mechanics.element == "P2-P1" else 1
-    V = compat.function_space(domain.mesh, "Lagrange", degree, (3,))
-    sc = contact.SelfContact(domain.mesh, domain.facet_tags,
-                             (contact.CONTACT_1, contact.CONTACT_2), V, cfg.contact,
-                             stiffness_kPa=10.0)
+    made = []
+
+    def factory(V):  # on the mechanics' own collapsed displacement space
+        made.append(contact.SelfContact(domain.mesh, domain.facet_tags,
+                                        (contact.CONTACT_1, contact.CONTACT_2), V, cfg.contact,
+                                        stiffness_kPa=10.0))
+        return made[-1]
     try:
-        mech = Mechanics(domain, cfg.mechanics, contact=sc)
+        mech = Mechanics(domain, cfg.mechanics, contact=factory)
+        sc = made[0]
         mech.set_lumen_pressure(0.5)
         before = sc.stats()
         t0 = time.perf_counter()
@@ -175,17 +178,24 @@ def utube_fraction(comm) -> dict:
         sc.update(mech.displacement)
         updates.append(sc.stats()["update_wall_s"])
     newton = max(report.newton_its, 1)
-    in_solve = after["update_wall_total_s"] - before["update_wall_total_s"]
-    per_newton = _tmax(comm, (wall - in_solve) / newton)
+    spent = {k: after[k] - before[k] for k in ("update_wall_total_s", "refresh_wall_total_s",
+                                                 "tangent_wall_total_s")}
+    contact_in_solve = sum(spent.values())
+    per_newton = _tmax(comm, (wall - contact_in_solve) / newton)
     t_update = float(np.median(updates))
+    overhead = _tmax(comm, (spent["refresh_wall_total_s"] + spent["tangent_wall_total_s"]) /
+                     newton)
     return {"available": True, "element": cfg.mechanics.element, "dofs": mech.dofs(),
             "contact_points": sum(comm.allreduce(len(p)) for p in sc.points),
-            "newton_its": report.newton_its, "contact_updates_in_solve":
-                after["updates"] - before["updates"],
+            "newton_its": report.newton_its,
+            "contact_updates_in_solve": after["updates"] - before["updates"],
+            "partner_tangent": bool(cfg.contact.partner_tangent),
             "wall_per_newton_s": per_newton, "t_contact_update_s": t_update,
             "fraction": t_update / per_newton,
-            "note": "per-Newton time = (wall of a lumen-pressure step - its contact updates) / "
-                    "its Newton iterations: assembly, linear solve, line search"}
+            "t_refresh_and_tangent_per_newton_s": overhead,
+            "fraction_refresh_and_tangent": overhead / per_newton,
+            "note": "per-Newton time = (wall of a lumen-pressure step - everything the contact "
+                    "did in it) / its Newton iterations: assembly, linear solve, line search"}
 
 
 def run(out_dir, comm, quick: bool = False) -> dict:
@@ -202,7 +212,9 @@ def run(out_dir, comm, quick: bool = False) -> dict:
         if utube.get("available"):
             print(f"bench contact-search: U-tube contact update {utube['t_contact_update_s']:.4f} s"
                   f" = {100 * utube['fraction']:.1f} % of a Newton iteration "
-                  f"({utube['wall_per_newton_s']:.2f} s, {utube['dofs']} dofs)", flush=True)
+                  f"({utube['wall_per_newton_s']:.2f} s, {utube['dofs']} dofs); partner refresh "
+                  f"+ tangent {100 * utube['fraction_refresh_and_tangent']:.1f} % per iteration",
+                  flush=True)
         else:
             print(f"bench contact-search: U-tube comparison skipped: {utube['reason']}",
                   flush=True)
