@@ -894,6 +894,28 @@ class SelfContact:
         P.assemble()
         return P
 
+    def _add_into(self, A: PETSc.Mat, C: PETSc.Mat) -> None:
+        """A += C, C's entries possibly outside A's pattern; calls A.assemble().
+
+        Only C's nonzero entries are inserted (M_g has the whole surface's pattern but is
+        zero where no point is active); new locations are allowed. Each row that overflows
+        A's storage costs a reallocation, once: zeroEntries keeps the grown pattern. Not an
+        AXPY with DIFFERENT_NONZERO_PATTERN: it replaces the matrix internals, which in
+        parallel loses dolfinx's off-process assembly setup and on PETSc 3.22 leaves the
+        preconditioner on its old factorisation (silently wrong LU solves)."""
+        A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
+        indptr, indices, values = C.getValuesCSR()
+        rstart = C.getOwnershipRange()[0]
+        nonzero = values != 0.0
+        running = np.concatenate([[0], np.cumsum(nonzero)])
+        counts = running[indptr[1:]] - running[indptr[:-1]]  # nonzeros per row
+        for i in np.nonzero(counts)[0]:
+            sl = slice(indptr[i], indptr[i + 1])
+            keep = nonzero[sl]
+            A.setValues(rstart + int(i), indices[sl][keep], values[sl][keep],
+                        addv=PETSc.InsertMode.ADD_VALUES)
+        A.assemble()
+
     def add_partner_tangent(self, A: PETSc.Mat, u, bc_dofs=None, test=None, trial=None,
                             bc_global=None) -> None:
         """Add -M_g P (see the module docstring) to the assembled Jacobian ``A``; calls
@@ -935,11 +957,7 @@ class SelfContact:
             mask.assemble()
             C.diagonalScale(mask, mask)
             mask.destroy()
-        # Entries outside A's preallocated pattern: inserting them one by one costs O(nnz)
-        # each (15 s for 3e3 rows on the U-tube); AXPY with a different pattern merges the
-        # two patterns once, keeping A's layouts (and local-to-global maps).
-        A.axpy(1.0, C, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
-        A.assemble()
+        self._add_into(A, C)
         for m in (M, P, C):
             m.destroy()
         self._times["tangent_total_s"] += time.perf_counter() - t0
