@@ -134,6 +134,32 @@ def u_tube(limb_length: float, limb_spacing: float, bend_radius: float) -> Centr
     ])
 
 
+def _turn(start: np.ndarray, heading: float, radius: float, angle: float) -> tuple[Arc, np.ndarray, float]:
+    """An arc from ``start`` with direction angle ``heading`` turning by ``angle`` (>0: left)."""
+    side = heading + np.sign(angle) * 0.5 * np.pi      # towards the centre
+    centre = start + radius * np.array([np.cos(side), np.sin(side), 0.0])
+    angle0 = side + np.pi                              # polar angle of start seen from centre
+    arc = Arc(centre, radius, angle0, angle)
+    return arc, arc.point(abs(angle) * radius), heading + angle
+
+
+def omega_tube(limb_length: float, limb_spacing: float, neck_radius: float,
+               neck_angle: float) -> Centreline:
+    """Limbs at ``limb_spacing`` joined through a wider loop: each limb first turns outwards
+    by ``neck_angle`` [rad] on an arc of ``neck_radius``, then one arc (centred on x = 0)
+    turns by pi + 2 neck_angle. The facing walls of the limbs can then be much closer than
+    the loop's inner radius allows for a plain U."""
+    half = 0.5 * limb_spacing
+    p0 = np.array([-half, 0.0, 0.0])
+    p1 = np.array([-half, limb_length, 0.0])
+    neck1, p2, heading = _turn(p1, 0.5 * np.pi, neck_radius, neck_angle)
+    loop_radius = (half + neck_radius * (1 - np.cos(neck_angle))) / np.cos(neck_angle)
+    loop, p3, heading = _turn(p2, heading, loop_radius, -(np.pi + 2 * neck_angle))
+    neck2, p4, heading = _turn(p3, heading, neck_radius, neck_angle)
+    return Centreline([Line(p0, p1), neck1, loop, neck2,
+                       Line(np.array([half, limb_length, 0.0]), np.array([half, 0.0, 0.0]))])
+
+
 def straight(length: float, centre_y: float = 0.0, centre_z: float = 0.0) -> Centreline:
     """A straight centreline along +x from x = 0 (slab or straight tube)."""
     return Centreline([Line(np.array([0.0, centre_y, centre_z]),

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import re
 import sys
+from pathlib import Path
 
 EXIT_INPUT = 2
 _NUMBER = re.compile(r"^-?\d+(\.\d*)?([eE][-+]?\d+)?$")
@@ -45,6 +46,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", default=None, help="output directory (default results/SCENE)")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override one config key, e.g. --set time.end_time_s=30")
+    run.add_argument("--restart", default=None, metavar="CHECKPOINT",
+                     help="continue from a checkpoint directory (DIR/checkpoint of an earlier "
+                          "run of the same scene on the same number of ranks)")
     sub.add_parser("scenes", help="list the built-in scenes")
     bench = sub.add_parser("bench", help="run a named benchmark")
     bench.add_argument("name", help="benchmark name (see 'bench list')")
@@ -105,10 +109,13 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(comm, str(err))
 
     from . import scenes
+    from .checkpoint import CheckpointError
     out = args.out or f"results/{cfg.scene.name}"
+    if args.restart is not None and not Path(args.restart, "meta.json").exists():
+        return _fail(comm, f"--restart {args.restart}: no checkpoint there (meta.json missing)")
     try:
-        summary = scenes.run(cfg, out, comm)
-    except (ConfigError, GeometryError, InputError) as err:
+        summary = scenes.run(cfg, out, comm, restart=args.restart)
+    except (ConfigError, GeometryError, InputError, CheckpointError) as err:
         return _fail(comm, str(err))
     except Exception as err:  # a failure on one rank must not leave the others waiting
         print(f"error (rank {comm.rank}): {type(err).__name__}: {err}", file=sys.stderr, flush=True)

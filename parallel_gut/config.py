@@ -36,6 +36,7 @@ def _f(default, doc, *, min=None, max=None, min_open=False, choices=None):
     return field(default=default, metadata=meta)
 
 
+PHYSICS = {"ep", "mechanics", "contact", "hertz"}
 ZONE_KINDS = ("healthy", "pre_strangulation", "strangulation", "adhesion")
 
 
@@ -53,11 +54,16 @@ class TubeGeometry:
     outer_radius_cm: float = _f(1.0, "outer radius of the wall [cm]", min=0.0, min_open=True)
     wall_thickness_cm: float = _f(0.3, "wall thickness [cm]", min=0.0, min_open=True)
     limb_length_cm: float = _f(8.0, "length of each straight limb [cm]", min=0.0, min_open=True)
-    limb_spacing_cm: float = _f(2.3, "distance between the two limbs' centrelines [cm]",
+    limb_spacing_cm: float = _f(2.1, "distance between the two limbs' centrelines [cm]",
                                 min=0.0, min_open=True)
-    bend_radius_cm: float = _f(1.15, "centreline radius of the two quarter bends [cm]; "
-                               "<= limb_spacing/2, a straight piece joins them", min=0.0,
+    bend_radius_cm: float = _f(1.3, "centreline radius of the two quarter bends [cm], "
+                               "<= limb_spacing/2 (a straight piece joins them); with "
+                               "neck_angle_deg > 0 the radius of the two neck arcs", min=0.0,
                                min_open=True)
+    neck_angle_deg: float = _f(30.0, "0: a plain U. > 0: each limb first turns outwards by this "
+                               "angle, then one loop (centred between the limbs) turns by "
+                               "180 + 2 x this; lets the facing walls be closer than a plain "
+                               "U's bend allows [deg]", min=0.0, max=60.0)
     mesh_size_cm: float = _f(0.35, "target element size [cm]", min=0.0, min_open=True)
     contact_mesh_size_cm: float = _f(0.25, "element size on the facing walls [cm]", min=0.0,
                                      min_open=True)
@@ -241,8 +247,8 @@ class PrescribedActivation:
             raise ConfigError("mechanics.prescribed.s_end_cm: must exceed s_start_cm "
                               f"({self.s_end_cm} <= {self.s_start_cm})")
 
-@dataclass
 
+@dataclass
 class IncrementConfig:
     """Load/activation increments between two equilibria, cut back on SNES divergence."""
     initial_fraction: float = _f(1.0, "first increment as a fraction of the whole step [-]",
@@ -394,7 +400,11 @@ class TimeConfig:
 class OutputConfig:
     fields: bool = _f(True, "write XDMF field files")
     probes: list[Probe] = _f([], "point probes")
-    lumen_probes: int = _f(0, "extra probes equally spaced along s on the wall", min=0)
+    lumen_probes: int = _f(0, "extra probes equally spaced along s on the wall (named "
+                           "s<arc length>; they make the spatiotemporal maps)", min=0)
+    delay_s_cm: list[float] = _f([4.0, 10.5], "two arc lengths [cm]: summary.json reports the "
+                                 "time the first slow wave of the run needs from one to the "
+                                 "other (activation delay across the zones)")
 
 
 @dataclass
@@ -402,6 +412,8 @@ class SceneInfo:
     name: str = _f("ep-tube", "scene name")
     description: str = _f("", "one-line description")
     base: str = _f("", "built-in scene this file overrides (user files)")
+    preset: str = _f("", "apply the scene's [presets.<name>] overrides, e.g. 'full' for the "
+                     "full-resolution version (--set scene.preset=full)")
     physics: list[str] = _f(["ep"], "parts of the model the scene builds")
 
 
@@ -549,33 +561,61 @@ def parse_set(assignment: str) -> dict:
     return out
 
 
+def _scene_data(name: str, scenes: dict, chain: tuple = ()) -> dict:
+    """The TOML data of a built-in scene or a file, merged over its ``scene.base``."""
+    if name in chain:
+        raise ConfigError(f"scene.base: circular chain {' -> '.join(chain + (name,))}")
+    if name in scenes:
+        data = _read_toml(scenes[name])
+        scene = data.get("scene", {})
+        base = scene.get("base", "") if isinstance(scene, dict) else ""
+    elif name.endswith(".toml") or Path(name).exists():
+        data = _read_toml(Path(name))
+        scene = data.get("scene", {}) if isinstance(data.get("scene", {}), dict) else {}
+        base = scene.get("base") or (scene.get("name") if scene.get("name") in scenes
+                                     else DEFAULT_SCENE)
+    else:
+        raise ConfigError(f"unknown scene {name!r} and no such file "
+                          f"(known scenes: {', '.join(sorted(scenes))})")
+    if not base:
+        return data
+    if base not in scenes:
+        raise ConfigError(f"{name}: scene.base: unknown scene {base!r} "
+                          f"(known: {', '.join(sorted(scenes))})")
+    return merge(_scene_data(base, scenes, chain + (name,)), data)
+
+
 def load(scene_or_path: str | None = None, sets: typing.Sequence[str] = ()) -> Config:
     """Resolve a built-in scene name or a TOML path, apply ``--set`` overrides, validate."""
     scenes = builtin_scenes()
     name = scene_or_path or DEFAULT_SCENE
-    if name in scenes:
-        data = _read_toml(scenes[name])
-    elif name.endswith(".toml") or Path(name).exists():
-        user = _read_toml(Path(name))
-        scene = user.get("scene", {}) if isinstance(user.get("scene", {}), dict) else {}
-        base = scene.get("base") or (scene.get("name") if scene.get("name") in scenes
-                                     else "ep-tube")
-        if base not in scenes:
-            raise ConfigError(f"{name}: scene.base: unknown scene {base!r} "
-                              f"(known: {', '.join(sorted(scenes))})")
-        data = merge(_read_toml(scenes[base]), user)
-    else:
-        raise ConfigError(f"unknown scene {name!r} and no such file "
-                          f"(known scenes: {', '.join(sorted(scenes))})")
+    data = _scene_data(name, scenes)
     for assignment in sets:
         data = merge(data, parse_set(assignment))
+    data = _apply_preset(data, name)
     cfg = from_dict(Config, data)
     validate(cfg)
     return cfg
 
 
+def _apply_preset(data: dict, name: str) -> dict:
+    """Merge the scene's ``[presets.<scene.preset>]`` table (e.g. ``full`` resolution)."""
+    presets = data.pop("presets", {})
+    chosen = data.get("scene", {}).get("preset", "") if isinstance(data.get("scene"), dict) else ""
+    if not chosen:
+        return data
+    if not isinstance(presets, dict) or chosen not in presets:
+        known = ", ".join(sorted(presets)) if isinstance(presets, dict) and presets else "none"
+        raise ConfigError(f"scene.preset: {name} has no preset {chosen!r} (known: {known})")
+    return merge(data, presets[chosen])
+
+
 def validate(cfg: Config) -> None:
     """Checks that involve more than one key."""
+    unknown = set(cfg.scene.physics) - PHYSICS
+    if unknown:
+        raise ConfigError(f"scene.physics: unknown part(s) {', '.join(sorted(unknown))} "
+                          f"(known: {', '.join(sorted(PHYSICS))})")
     tube = cfg.geometry.tube
     if tube.wall_thickness_cm >= tube.outer_radius_cm:
         raise ConfigError("geometry.tube.wall_thickness_cm: must be < outer_radius_cm "
@@ -584,8 +624,12 @@ def validate(cfg: Config) -> None:
         if tube.bend_radius_cm <= tube.outer_radius_cm:
             raise ConfigError("geometry.tube.bend_radius_cm: must exceed outer_radius_cm "
                               "or the bend folds onto itself")
-        if tube.bend_radius_cm > tube.limb_spacing_cm / 2 + 1e-12:
-            raise ConfigError("geometry.tube.bend_radius_cm: must be <= limb_spacing_cm / 2")
+        if tube.neck_angle_deg == 0 and tube.bend_radius_cm > tube.limb_spacing_cm / 2 + 1e-12:
+            raise ConfigError("geometry.tube.bend_radius_cm: must be <= limb_spacing_cm / 2 "
+                              "(or use neck_angle_deg > 0)")
+        if tube.limb_spacing_cm <= 2 * tube.outer_radius_cm:
+            raise ConfigError("geometry.tube.limb_spacing_cm: must exceed 2 x outer_radius_cm "
+                              "(the limbs would overlap)")
     for i, zone in enumerate(cfg.geometry.zones):
         if zone.s_end_cm <= zone.s_start_cm:
             raise ConfigError(f"geometry.zones[{i}]: s_end_cm must exceed s_start_cm")
@@ -600,6 +644,8 @@ def validate(cfg: Config) -> None:
     if cfg.warmup.duration_s >= cfg.time.end_time_s:
         raise ConfigError("warmup.duration_s: must be < time.end_time_s (the run's end time, "
                           "which includes the warm-up)")
+    if len(cfg.output.delay_s_cm) != 2:
+        raise ConfigError("output.delay_s_cm: expected two arc lengths")
     for i, probe in enumerate(cfg.output.probes):
         if probe.point_cm and len(probe.point_cm) != 3:
             raise ConfigError(f"output.probes[{i}].point_cm: expected 3 coordinates")

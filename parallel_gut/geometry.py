@@ -81,7 +81,7 @@ def build(cfg: GeometryConfig, comm=MPI.COMM_WORLD, use_cache: bool = True) -> D
     if cfg.kind == "slab":
         return _slab(cfg, comm)
     line = tube_centreline(cfg)
-    key = _cache_key(cfg)
+    key = mesh_key(cfg)
     folder = mesh_dir() / key
     if use_cache and (folder / "mesh.xdmf").exists():
         mesh, cell_tags, facet_tags = _read_xdmf(folder / "mesh.xdmf", comm)
@@ -94,10 +94,18 @@ def build(cfg: GeometryConfig, comm=MPI.COMM_WORLD, use_cache: bool = True) -> D
 
 def tube_centreline(cfg: GeometryConfig) -> cl.Centreline:
     t = cfg.tube
+    if t.neck_angle_deg > 0:
+        return cl.omega_tube(t.limb_length_cm, t.limb_spacing_cm, t.bend_radius_cm,
+                             np.deg2rad(t.neck_angle_deg))
     return cl.u_tube(t.limb_length_cm, t.limb_spacing_cm, t.bend_radius_cm)
 
 
-def _cache_key(cfg: GeometryConfig) -> str:
+def mesh_key(cfg: GeometryConfig) -> str:
+    """Identifies a mesh: its parameters, and for gmsh meshes the gmsh version."""
+    if cfg.kind == "slab":
+        payload = {"slab": dataclasses.asdict(cfg.slab),
+                   "zones": [dataclasses.asdict(z) for z in cfg.zones]}
+        return "slab-" + hashlib.sha1(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:12]
     import gmsh
     payload = {"tube": dataclasses.asdict(cfg.tube),
                "zones": [dataclasses.asdict(z) for z in cfg.zones],

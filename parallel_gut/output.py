@@ -85,15 +85,18 @@ class RunOutput:
 
     def write_probes(self, t: float, values) -> None:
         if self._csv is not None:
-            self._csv.write(",".join([f"{t:.6g}"] + [f"{v:.9g}" for v in values]) + "\n")
+            self._csv.write(",".join([f"{t:.6g}"] + [f"{v:.15g}" for v in values]) + "\n")
             self._csv.flush()
 
     # progress ---------------------------------------------------------------------------
-    def progress(self, t: float, t_end: float, steps: int, extra: str = "") -> None:
+    def progress(self, t: float, t_end: float, steps: int, extra: str = "",
+                 t_start: float = 0.0) -> None:
+        """One line: simulated time, steps, wall time, ETA (from the progress since
+        ``t_start``, the time the run started at)."""
         if self.comm.rank != 0:
             return
         wall = time.perf_counter() - self._t0
-        eta = wall / t * (t_end - t) if t > 0 else float("nan")
+        eta = wall / (t - t_start) * (t_end - t) if t > t_start else float("nan")
         print(f"t = {t:8.3f} / {t_end:g} s | steps {steps:6d} | wall {wall:8.1f} s | "
               f"ETA {eta:7.1f} s{(' | ' + extra) if extra else ''}", flush=True)
 

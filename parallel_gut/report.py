@@ -71,6 +71,31 @@ def _map_png(run: dict, field: str, label: str, out: Path):
     return out
 
 
+def _curves_png(run: dict, out: Path, probes=None):
+    """u_x and u_z against t at the named (non-``s``) probes: the paper's probe curves."""
+    cols = run["columns"]
+    names = sorted({c.rpartition(".")[0] for c in cols[1:] if c.endswith(".u_x")
+                    and not c.startswith("s")})
+    names = [n for n in names if probes is None or n in probes]
+    if not names or len(run["data"]) < 2:
+        return None
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    t = run["data"][:, 0]
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+    for ax, comp in zip(axes, ("u_x", "u_z", "smc_potential")):
+        for n in names:
+            if f"{n}.{comp}" in cols:
+                ax.plot(t, run["data"][:, cols.index(f"{n}.{comp}")], label=n)
+        ax.set(xlabel="t [s]", ylabel=comp + (" [cm]" if comp.startswith("u") else " [-]"))
+    axes[0].legend()
+    fig.suptitle(f"{run['summary'].get('scene', '?')}: probe curves")
+    fig.savefig(out, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return out
+
+
 def write(folders, out_file: str | Path) -> Path:
     runs = [read_run(Path(f)) for f in folders]
     out_file = Path(out_file)
@@ -97,6 +122,9 @@ def write(folders, out_file: str | Path) -> Path:
             png = _map_png(run, field, label, img_dir / f"run{i}-{field}.png")
             if png is not None:
                 lines += [f"![{label}]({img_dir.name}/{png.name})", ""]
+        png = _curves_png(run, img_dir / f"run{i}-probes.png")
+        if png is not None:
+            lines += [f"![probe curves]({img_dir.name}/{png.name})", ""]
         probes = s.get("results", {}).get("probes", [])
         if probes:
             lines += ["| probe | s [cm] | first activation [s] | period [s] |", "|---|---|---|---|"]

@@ -1,0 +1,112 @@
+"""The coupled scenes, short and coarse: each test asserts physics, not that a run finished.
+
+All runs share one coarse mesh and a 20 s EP warm-up (stored once and reused, which is
+itself checked), then a few seconds of staggered EP -> mechanics -> contact."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from parallel_gut import config, scenes
+
+COARSE = ["geometry.tube.mesh_size_cm=0.5", "geometry.tube.contact_mesh_size_cm=0.35",
+          "output.fields=false", "output.lumen_probes=8", "coupling.mechanics_every=10"]
+WINDOW = ["warmup.duration_s=20", "time.end_time_s=24", "time.output_interval_s=1.0"]
+
+
+def _run(scene, out, extra=(), comm=MPI.COMM_SELF, restart=None):
+    cfg = config.load(scene, COARSE + WINDOW + list(extra))
+    return scenes.run(cfg, out, comm, restart=restart)
+
+
+def _probes(folder):
+    return np.loadtxt(f"{folder}/probes.csv", delimiter=",", skiprows=1, ndmin=2)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    base = tmp_path_factory.mktemp("scenes")
+    return {name: (_run(name, base / name), base / name) for name in ("mesentery", "unconfined")}
+
+
+def test_no_interpenetration_beyond_tolerance(runs):
+    for name, (summary, _) in runs.items():
+        history = summary["results"]["mechanics"]["history"]
+        d_tol = summary["config"]["contact"]["d_tol_cm"]
+        # the penalty lets the gap fall below d_tol, but the walls never cross
+        assert max(h["max_penetration_cm"] for h in history) <= 0.25 * d_tol, name
+        assert summary["results"]["contact"]["paired_points"] > 0
+
+
+def test_robin_springs_reduce_peak_displacement(runs):
+    confined = runs["mesentery"][0]["results"]["peak_displacement_cm"]
+    free = runs["unconfined"][0]["results"]["peak_displacement_cm"]
+    assert 0 < confined < 0.9 * free
+
+
+def test_warmup_is_stored_and_reused(runs, tmp_path):
+    summary, folder = runs["mesentery"]
+    again = _run("mesentery", tmp_path / "again", ["time.end_time_s=21"])
+    assert again["warmup"]["reused"] and again["warmup"]["folder"] == summary["warmup"]["folder"]
+    # the same state at the start of the window: identical probe rows at t = 20 s
+    assert np.array_equal(_probes(tmp_path / "again")[0], _probes(folder)[0])
+
+
+def test_hernia_severe_delays_activation_in_and_past_the_zone(tmp_path):
+    """Same zones; severe also slows conduction (D x 0.1 / x 0.5). After a 60 s EP warm-up
+    the slow waves are entrained and travel distally: the same wave needs longer to reach
+    the strangulation zone (6-8.5 cm) and the tract past it, and no longer upstream.
+    EP only, which is what differs between the two scenes."""
+    from parallel_gut.analysis import upward_crossings, wave_delay
+    extra = ["scene.physics=['ep']", "warmup.duration_s=60", "time.end_time_s=78",
+             "output.lumen_probes=0", "output.fields=false", "time.output_interval_s=0.1",
+             "geometry.tube.mesh_size_cm=0.5", "geometry.tube.contact_mesh_size_cm=0.35"]
+    s_points = (1.0, 3.0, 7.5, 9.5, 11.0)
+    delays = {}
+    for scene in ("hernia-moderate", "hernia-severe"):
+        cfg = config.load(scene, extra)
+        cfg.output.probes = [config.Probe(name=f"p{s}", s_cm=s) for s in s_points]
+        scenes.run(cfg, tmp_path / scene, MPI.COMM_SELF)
+        rows = _probes(tmp_path / scene)
+        crossings = [upward_crossings(rows[:, 0], rows[:, 1 + i], cfg.ep.activation_threshold)
+                     for i in range(len(s_points))]
+        delays[scene] = np.array([wave_delay(crossings[1], c) for c in crossings[2:]]
+                                 + [wave_delay(crossings[0], crossings[1])])
+    extra_delay = delays["hernia-severe"] - delays["hernia-moderate"]
+    inside, past, beyond, upstream = extra_delay
+    assert np.all(np.isfinite(extra_delay)), delays
+    assert abs(upstream) < 0.1, delays
+    assert inside > 0.5 and past > inside and beyond > 0.5, delays
+
+
+def test_restart_equals_continuous(tmp_path):
+    extra = ["time.end_time_s=23", "checkpoint.interval_s=1.0"]
+    continuous = _run("mesentery", tmp_path / "full", extra)
+    # restart from the checkpoint the continuous run wrote at t = 21 s: a shorter run
+    part = _run("mesentery", tmp_path / "part", ["time.end_time_s=21"])
+    assert part["time_window_s"][1] == 21.0
+    resumed = _run("mesentery", tmp_path / "resumed", extra,
+                   restart=str(tmp_path / "part" / "checkpoint"))
+    a = np.loadtxt(tmp_path / "full" / "probes.csv", delimiter=",", skiprows=1)
+    b = np.loadtxt(tmp_path / "resumed" / "probes.csv", delimiter=",", skiprows=1)
+    assert np.allclose(b[:, 0], a[-len(b):, 0])
+    assert np.max(np.abs(b[:, 1:] - a[-len(b):, 1:])) <= 1e-10
+    assert resumed["results"]["peak_displacement_cm"] <= continuous["results"]["peak_displacement_cm"] + 1e-10
+
+
+@pytest.mark.mpi(min_size=2)
+def test_coupled_one_and_two_ranks_agree(tmp_path_factory):
+    comm = MPI.COMM_WORLD
+    base = comm.bcast(str(tmp_path_factory.mktemp("ranks")) if comm.rank == 0 else None, root=0)
+    extra = ["time.end_time_s=22", "warmup.reuse=false"]
+    serial = _run("mesentery", f"{base}/serial{comm.rank}", extra, comm=MPI.COMM_SELF)
+    parallel = _run("mesentery", f"{base}/parallel", extra, comm=comm)
+    a = [h["max_displacement_cm"] for h in serial["results"]["mechanics"]["history"]]
+    b = [h["max_displacement_cm"] for h in parallel["results"]["mechanics"]["history"]]
+    assert np.allclose(a, b, rtol=1e-8, atol=1e-9)
+    pa = [p["first_activation_s"] for p in serial["results"]["probes"]]
+    pb = [p["first_activation_s"] for p in parallel["results"]["probes"]]
+    assert np.allclose(pa, pb, rtol=1e-8, atol=1e-8, equal_nan=True)
