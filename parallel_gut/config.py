@@ -22,7 +22,7 @@ from importlib import resources
 from pathlib import Path
 
 
-DEFAULT_SCENE = "ep-tube"  # what `python -m parallel_gut` runs
+DEFAULT_SCENE = "mesentery"  # what `python -m parallel_gut` runs
 
 
 class ConfigError(ValueError):

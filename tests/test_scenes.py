@@ -29,7 +29,29 @@ def _probes(folder):
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("scenes")
-    return {name: (_run(name, base / name), base / name) for name in ("mesentery", "unconfined")}
+    return {name: (_run(name, base / name), base / name)
+            for name in ("mesentery", "unconfined", "adhesion")}
+
+
+def _facing_distance(folder):
+    """Distance between the facing-wall probes facing_A, facing_B (current positions)."""
+    header = open(f"{folder}/probes.csv").readline().strip().split(",")
+    rows = _probes(folder)
+    summary = json.loads(open(f"{folder}/summary.json").read())
+    x = {p["name"]: np.array(p["point_cm"]) for p in summary["results"]["probes"]}
+    pos = {n: x[n] + rows[:, [header.index(f"{n}.u_{c}") for c in "xyz"]]
+           for n in ("facing_A", "facing_B")}
+    return np.linalg.norm(pos["facing_B"] - pos["facing_A"], axis=1)
+
+
+def test_adhesion_keeps_the_walls_closer_in_the_band(runs):
+    """The adhesion springs hold the band: the facing walls there move apart less than in
+    the healthy tube (paper: the surfaces stay in contact)."""
+    healthy = _facing_distance(runs["mesentery"][1])
+    adhesion = _facing_distance(runs["adhesion"][1])
+    assert healthy[0] == pytest.approx(adhesion[0], abs=1e-12)     # same rest geometry
+    assert np.max(adhesion) < np.max(healthy)
+    assert np.max(np.abs(adhesion - adhesion[0])) < 0.75 * np.max(np.abs(healthy - healthy[0]))
 
 
 def test_no_interpenetration_beyond_tolerance(runs):
