@@ -1,7 +1,8 @@
 """Command line: ``python -m parallel_gut [run] [SCENE | FILE.toml] [--out DIR] [--set k=v]``.
 
 Other commands: ``scenes`` (list the built-in scenes), ``bench NAME [--out DIR]``,
-``report DIR... [--out FILE.md]`` (Markdown with plots and a comparison table).
+``report DIR... [--out FILE.md]`` (Markdown with plots and a comparison table),
+``results`` (the five paper scenes side by side in docs/results.md).
 Single-dash options (``-ep_ts_type beuler``, ``-snes_monitor``, ``-log_view``) go to the PETSc
 options database, which is initialised with them before anything else is imported.
 
@@ -57,6 +58,10 @@ def _parser() -> argparse.ArgumentParser:
     report = sub.add_parser("report", help="Markdown page with plots from run directories")
     report.add_argument("runs", nargs="+", help="run directories (with summary.json)")
     report.add_argument("--out", default="results/report.md", help="Markdown file to write")
+    results = sub.add_parser("results", help="run the five paper scenes (coarse) and write the "
+                                             "comparison page docs/results.md")
+    results.add_argument("--out", default="docs/results.md", help="Markdown file to write")
+    results.add_argument("--runs", default="results", help="where the scene runs live")
     return p
 
 
@@ -78,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     from mpi4py import MPI
     comm = MPI.COMM_WORLD
 
-    commands = {"run", "scenes", "bench", "report", "-h", "--help"}
+    commands = {"run", "scenes", "bench", "report", "results", "-h", "--help"}
     if not ours or ours[0] not in commands:
         ours = ["run"] + ours
     try:
@@ -99,6 +104,12 @@ def main(argv: list[str] | None = None) -> int:
             if comm.rank == 0:
                 from .report import write
                 print(f"wrote {write(args.runs, args.out)}")
+            return 0
+        if args.command == "results":
+            from .results import write as write_results
+            page = write_results(args.out, args.runs, comm)
+            if comm.rank == 0:
+                print(f"wrote {page}")
             return 0
         if args.command == "bench":
             from .bench import run_benchmark

@@ -14,6 +14,7 @@ BENCHMARKS = {
     "mechanics-solvers": "mechanics_solvers",
     "hertz": "hertz",
     "contact-search": "contact_search",
+    "coupling-multirate": "coupling_multirate",
 }
 
 
