@@ -85,6 +85,8 @@ class NonlinearProblem:
             self.P.assemble()
         self.before_iteration = before_iteration
         self._before_evaluation = before_evaluation
+        self._configure_pc = configure_pc
+        self._nnz = None
         self._after_jacobian_assembly = after_jacobian_assembly
         set_default_options(prefix, {"snes_type": "newtonls", "snes_linesearch_type": "bt",
                                      "snes_rtol": 1e-9, "snes_atol": 1e-10, "snes_max_it": 30,
@@ -128,6 +130,7 @@ class NonlinearProblem:
         A.assemble()
         if self._after_jacobian_assembly is not None:
             self._after_jacobian_assembly(A)
+            self._rebuild_pc_if_pattern_changed(A)
         if self.M_pc is not None and P.handle != A.handle:
             if self._after_jacobian_assembly is None:
                 A.copy(P, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
@@ -135,6 +138,19 @@ class NonlinearProblem:
                 P.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
                 A.copy(P, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
             P.axpy(1.0, self.M_pc, structure=PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
+
+    def _rebuild_pc_if_pattern_changed(self, A) -> None:
+        """A hook that added nonzeros changes A's pattern; PCFieldSplit (PETSc 3.22) would
+        then try to reuse its off-diagonal blocks and fail ("Cannot reuse matrix. wrong
+        number of nonzeros"), so a PC configured by ``configure_pc`` is rebuilt."""
+        nnz = A.getInfo()["nz_used"]          # global sum: the same decision on every rank
+        changed = self._nnz is not None and nnz != self._nnz
+        self._nnz = nnz
+        if changed and self._configure_pc is not None:
+            pc = self.snes.getKSP().getPC()
+            pc.reset()
+            self._configure_pc(pc)
+            pc.setFromOptions()
 
     def residual_norm(self) -> float:
         """||F|| at the current state (does not change the state)."""
