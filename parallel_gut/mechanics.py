@@ -9,7 +9,7 @@ Find the displacement u [cm] and the hydrostatic pressure p [kPa] with, for all 
 with P = dPsi/dF - p J F^-T from the strain energy of :mod:`material` on the active-strain
 split of :mod:`kinematics` and the fibres of :mod:`fibres`. The u-part is the derivative of
 the energy int Psi - p (J - 1); the q-equation is the paper's times -1, which makes the
-Jacobian symmetric, [[A, B^T], [B, -zeta L]] (same solution).
+Jacobian symmetric, [[A, -B^T], [-B, -zeta L]] (same solution).
 
 Elements: P1-P1 with the Brezzi-Pitkaranta term zeta = zeta_factor h^2 / mu (default; it
 perturbs J - 1 by O(h^2)), or Taylor-Hood P2-P1 (zeta = 0).
