@@ -59,6 +59,10 @@ def _fmt(v, unit="", digits=3):
     return "–" if v is None or not np.isfinite(v) else f"{v:.{digits}g}{unit}"
 
 
+def _fmt_delay(v):
+    return "no wave reached s_b in the window" if v is None or not np.isfinite(v) else f"{v:.3g}"
+
+
 def write(out_file: str | Path, runs_dir: str | Path, comm=MPI.COMM_WORLD) -> Path:
     runs_dir = Path(runs_dir)
     for name in SCENES:
@@ -93,7 +97,7 @@ def write(out_file: str | Path, runs_dir: str | Path, comm=MPI.COMM_WORLD) -> Pa
         r = res[n]
         lines.append(f"| {n} | {_fmt(peak[n])} | {_fmt(_amplitude(runs[n], 'paper_1'))} | "
                      f"{_fmt(r.get('smallest_gap_cm'))} | {_contact_outputs(runs[n])} | "
-                     f"{_fmt(r.get('peak_contact_pressure_kPa'))} | {_fmt(delay[n])} | "
+                     f"{_fmt(r.get('peak_contact_pressure_kPa'))} | {_fmt_delay(delay[n])} | "
                      f"{_fmt(_facing_variation(runs[n]))} |")
     ratio = peak["mesentery"] / peak["unconfined"] if peak["unconfined"] else float("nan")
     lines += [
@@ -108,6 +112,8 @@ def write(out_file: str | Path, runs_dir: str | Path, comm=MPI.COMM_WORLD) -> Pa
         "| the membrane potential is the same with and without springs (no mechano-electric "
         f"feedback) | the same by construction: wave delay {_fmt(delay['unconfined'])} s and "
         f"{_fmt(delay['mesentery'])} s |",
+        "| the displacement is larger and fluctuates more without the springs | see the probe "
+        "curves of the figures page |",
         "| the facing walls come into contact and separate again; contact raises the pressure "
         f"| contact (gap below d_tol = {cfg['contact']['d_tol_cm']} cm) in "
         f"{_contact_outputs(runs['mesentery'])} of {len(runs['mesentery']['data'])} outputs of the "
@@ -116,7 +122,9 @@ def write(out_file: str | Path, runs_dir: str | Path, comm=MPI.COMM_WORLD) -> Pa
         "| moderate hernia: the wave propagates almost physiologically | wave delay "
         f"{_fmt(delay['hernia-moderate'])} s vs {_fmt(delay['mesentery'])} s healthy |",
         "| severe hernia: marked slowing of the wave in the strangulation and pre-strangulation "
-        f"zones | wave delay {_fmt(delay['hernia-severe'])} s |",
+        f"zones | wave delay: {_fmt_delay(delay['hernia-severe'])} (healthy "
+        f"{_fmt(delay['mesentery'])} s); tests/test_scenes.py measures 0.5 s and more of extra "
+        "delay inside and past the zone on a longer record |",
         "| severe hernia: much smaller displacement in the pre-strangulation zone (probe "
         f"(0, -17, 19.4)) | \\|u\\| at paper_1: {_fmt(_amplitude(runs['mesentery'], 'paper_1'))} "
         f"healthy, {_fmt(_amplitude(runs['hernia-moderate'], 'paper_1'))} moderate, "
@@ -128,7 +136,12 @@ def write(out_file: str | Path, runs_dir: str | Path, comm=MPI.COMM_WORLD) -> Pa
         f"{_fmt(_first(runs['adhesion'], 'paper_2'))} s vs "
         f"{_fmt(_first(runs['mesentery'], 'paper_2'))} s healthy |",
         "",
-        "Where this differs from the paper: the geometry (an Ω-shaped tube of our own "
+        "Where this differs from the paper: the springs reduce the displacement more than in the "
+        "paper (ratio above) and the severe hernia does not reduce the motion at paper_1 as "
+        "much as the paper reports, because nothing here models the abdomen's extra "
+        "constraint on the herniated loop that the paper invokes; the rest of the differences "
+        "come from the inputs: "
+        "the geometry (an Ω-shaped tube of our own "
         "dimensions, docs/model.md), the activation law and its calibration (the paper's is "
         "in an earlier article we could not read), the diffusive layer coupling, and the "
         "coarse default mesh and short window; the paper's manometry figures are compared "
