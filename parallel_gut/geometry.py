@@ -109,7 +109,7 @@ def mesh_key(cfg: GeometryConfig) -> str:
     import gmsh
     payload = {"tube": dataclasses.asdict(cfg.tube),
                "zones": [dataclasses.asdict(z) for z in cfg.zones],
-               "gmsh": getattr(gmsh, "__version__", "?"), "format": 1}
+               "gmsh": getattr(gmsh, "__version__", "?"), "format": 2}
     digest = hashlib.sha1(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:12]
     return f"u-tube-{digest}"
 
@@ -204,7 +204,12 @@ def _gmsh_model(cfg: GeometryConfig, line: cl.Centreline, r_out: float, r_in: fl
         com = np.array(occ.getCenterOfMass(dim, surf))
         where = line.locate(np.vstack([xyz, com]))
         s, r, theta = where["s"][0], where["r"][0], where["theta"][0]
-        if where["r"][1] < 0.5 * r_in:  # flat annulus: an end face
+        # An end face is the flat annulus at s = 0 or s = L: its parametric mid-point (the
+        # centre of its plane) and its centre of mass both lie on the centreline's end. (The
+        # centre of mass alone is not enough: a lumen strip around the loop has it near the
+        # centreline too.)
+        at_end = min(s, line.length - s) < 1e-6 * line.length
+        if at_end and where["r"][1] < 0.5 * r_in:
             groups[END_PROXIMAL if where["s"][1] < 0.5 * line.length else END_DISTAL].append(surf)
         elif abs(r - r_in) < abs(r - r_out):
             groups[LUMEN].append(surf)
