@@ -89,6 +89,9 @@ def build(cfg: GeometryConfig, comm=MPI.COMM_WORLD, use_cache: bool = True) -> D
         mesh, cell_tags, facet_tags = _gmsh_u_tube(cfg, line, comm)
         if use_cache:
             _write_cache(folder, mesh, cell_tags, facet_tags, cfg)
+            # Continue with the mesh as read back, so that the first run and every later run
+            # (which read the cache) number cells and dofs alike: checkpoints rely on it.
+            mesh, cell_tags, facet_tags = _read_xdmf(folder / "mesh.xdmf", comm)
     return Domain(mesh, cell_tags, facet_tags, line, cfg.kind, cfg)
 
 

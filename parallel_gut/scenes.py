@@ -86,15 +86,17 @@ def warm_up(cfg: Config, integrator, comm) -> dict:
     """EP alone from 0 to ``warmup.duration_s``: loaded from its checkpoint if one exists
     for the same mesh, EP parameters, duration and rank count, else computed and stored."""
     folder = _warmup_folder(cfg, comm)
+    mark = checkpoint.fingerprint(comm, integrator.ep.domain.mesh.geometry.x)
     if cfg.warmup.reuse and (folder / "meta.json").exists():
         arrays, meta = checkpoint.load(folder, comm)
-        integrator.restore(arrays, meta)
-        return {"reused": True, "folder": str(folder)}
+        if meta.get("fingerprint") == mark:      # same mesh numbering and partition
+            integrator.restore(arrays, meta)
+            return {"reused": True, "folder": str(folder)}
     integrator.advance(cfg.warmup.duration_s)
     integrator.sync()
     if cfg.warmup.reuse:
         arrays, meta = integrator.checkpoint()
-        checkpoint.save(folder, comm, arrays, meta)
+        checkpoint.save(folder, comm, arrays, {**meta, "fingerprint": mark})
     return {"reused": False, "folder": str(folder), "steps": integrator.steps}
 
 
@@ -319,7 +321,9 @@ def _contact_factory(cfg: Config, domain):
 def _save(folder, comm, t, integrator, mech, last_drive) -> None:
     """The whole state of the loop: EP, mechanics, and the activation the mechanics last
     saw (so that a restarted run skips or solves exactly where the continuous one does)."""
-    arrays, meta = {}, {"t": float(t), "has_drive": last_drive is not None}
+    domain = integrator.ep.domain if integrator is not None else mech.domain
+    arrays, meta = {}, {"t": float(t), "has_drive": last_drive is not None,
+                        "fingerprint": checkpoint.fingerprint(comm, domain.mesh.geometry.x)}
     if last_drive is not None:
         arrays["coupling_last_drive"] = last_drive
     if integrator is not None:
@@ -336,6 +340,11 @@ def _save(folder, comm, t, integrator, mech, last_drive) -> None:
 def _restore(folder, comm, integrator, mech):
     """Load a checkpoint of :func:`_save`: returns (time, last activation drive)."""
     arrays, meta = checkpoint.load(folder, comm)
+    domain = integrator.ep.domain if integrator is not None else mech.domain
+    if meta.get("fingerprint") != checkpoint.fingerprint(comm, domain.mesh.geometry.x):
+        raise checkpoint.CheckpointError(
+            f"{folder}: written for another mesh or partition (different scene settings, "
+            "mesh cache or stack); restart with the settings and rank count that wrote it")
     if integrator is not None:
         integrator.restore(arrays, meta["ep"])
     if mech is not None:
