@@ -48,4 +48,4 @@ bench: setup
 	$(PY) -m parallel_gut bench $(NAME) $(ARGS)
 
 clean-meshes:
-	rm -f meshes/*.xdmf meshes/*.h5 meshes/*.json
+	rm -rf meshes/u-tube-*/ checkpoints/
