@@ -250,14 +250,15 @@ def test_cutbacks_reach_the_same_answer_and_fail_clearly(petsc_options):
     """With too few Newton iterations allowed the step is halved and regrows, and ends at the
     one-shot answer; with no cut-backs allowed it stops with a message naming the reason."""
     cfg = mechanics_config()
-    mech = Mechanics(slab(1), cfg)
+    domain = slab(1)   # one mesh for all three: on 2 ranks two meshes may partition differently
+    mech = Mechanics(domain, cfg)
     band_activation(mech, cfg)
     mech.solve()
     reference = mech.displacement.x.array.copy()
 
     petsc_options(mech_snes_max_it=4)
     cfg2 = mechanics_config()
-    mech2 = Mechanics(slab(1), cfg2)
+    mech2 = Mechanics(domain, cfg2)
     band_activation(mech2, cfg2)
     report = mech2.solve()
     assert report.cutbacks >= 1 and report.increments >= 2
@@ -266,7 +267,7 @@ def test_cutbacks_reach_the_same_answer_and_fail_clearly(petsc_options):
 
     cfg3 = mechanics_config()
     cfg3.increments.max_cutbacks = 0
-    mech3 = Mechanics(slab(1), cfg3)
+    mech3 = Mechanics(domain, cfg3)
     band_activation(mech3, cfg3)
     with pytest.raises(MechanicsDivergence, match="cut-backs.*DIVERGED_MAX_IT"):
         mech3.solve()
