@@ -137,9 +137,9 @@ def write(out_file: str | Path, runs_dir: str | Path, comm=MPI.COMM_WORLD) -> Pa
         f"{_fmt(_first(runs['mesentery'], 'paper_2'))} s healthy |",
         "",
         "Where this differs from the paper: the springs reduce the displacement more than in the "
-        "paper (ratio above) and the severe hernia does not reduce the motion at paper_1 as "
-        "much as the paper reports, because nothing here models the abdomen's extra "
-        "constraint on the herniated loop that the paper invokes; the rest of the differences "
+        "paper (ratio above), and the severe hernia does not reduce the motion at paper_1, where "
+        "the paper reports a much smaller displacement: nothing here models the abdomen's "
+        "extra constraint on the herniated loop that the paper invokes for it; the rest of the differences "
         "come from the inputs: "
         "the geometry (an Ω-shaped tube of our own "
         "dimensions, docs/model.md), the activation law and its calibration (the paper's is "
