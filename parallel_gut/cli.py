@@ -65,10 +65,6 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-class InputError(Exception):
-    """Bad input found after configuration (e.g. a benchmark name)."""
-
-
 def _fail(comm, message: str) -> int:
     if comm.rank == 0:
         print(f"error: {message}", file=sys.stderr, flush=True)
@@ -116,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
             run_benchmark(args.name, args.out or "results/bench", comm, quick=args.quick)
             return 0
         cfg = load(args.scene, args.set)
-    except (ConfigError, GeometryError, InputError) as err:
+    except (ConfigError, GeometryError) as err:
         return _fail(comm, str(err))
 
     from . import scenes
@@ -126,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(comm, f"--restart {args.restart}: no checkpoint there (meta.json missing)")
     try:
         summary = scenes.run(cfg, out, comm, restart=args.restart)
-    except (ConfigError, GeometryError, InputError, CheckpointError) as err:
+    except (ConfigError, GeometryError, CheckpointError) as err:
         return _fail(comm, str(err))
     except Exception as err:  # a failure on one rank must not leave the others waiting
         print(f"error (rank {comm.rank}): {type(err).__name__}: {err}", file=sys.stderr, flush=True)

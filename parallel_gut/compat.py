@@ -114,35 +114,6 @@ def colliding_cells(mesh, tree, points: np.ndarray):
     return cells
 
 
-def rigid_body_modes(V) -> PETSc.NullSpace:
-    """The six rigid-body modes of a 3-D blocked vector space (AMG near-nullspace)."""
-    x = V.tabulate_dof_coordinates()
-    n_owned = V.dofmap.index_map.size_local
-    bs = V.dofmap.index_map_bs
-    if NEW_API:
-        vectors = [dolfinx.la.vector(V.dofmap.index_map, bs) for _ in range(6)]
-        arrays = [v.array for v in vectors]
-    else:
-        vectors = [dolfinx.la.create_petsc_vector(V.dofmap.index_map, bs) for _ in range(6)]
-        arrays = [v.array for v in vectors]
-    xo = x[:n_owned]
-    for i in range(3):
-        arrays[i][i:n_owned * bs:bs] = 1.0
-    arrays[3][0:n_owned * bs:bs] = -xo[:, 1]
-    arrays[3][1:n_owned * bs:bs] = xo[:, 0]
-    arrays[4][0:n_owned * bs:bs] = xo[:, 2]
-    arrays[4][2:n_owned * bs:bs] = -xo[:, 0]
-    arrays[5][2:n_owned * bs:bs] = xo[:, 1]
-    arrays[5][1:n_owned * bs:bs] = -xo[:, 2]
-    dolfinx.la.orthonormalize(vectors)
-    petsc_vectors = [v.petsc_vec for v in vectors] if NEW_API else vectors
-    return PETSc.NullSpace().create(vectors=petsc_vectors)
-
-
-def has_adios2() -> bool:
-    return bool(getattr(dolfinx, "has_adios2", getattr(dolfinx.common, "has_adios2", False)))
-
-
 def versions() -> dict:
     return {"dolfinx": DOLFINX_VERSION,
             "petsc": ".".join(str(v) for v in PETSc.Sys.getVersion()),

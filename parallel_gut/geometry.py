@@ -285,14 +285,6 @@ def _read_xdmf(path: Path, comm):
     return mesh, cell_tags, facet_tags
 
 
-def read(path: str | Path, cfg: GeometryConfig, comm=MPI.COMM_WORLD) -> Domain:
-    """A stored U-tube mesh (XDMF with ``cell_tags``/``facet_tags``) with its centreline."""
-    if not Path(path).exists():
-        raise GeometryError(f"{path}: no such mesh file")
-    mesh, cell_tags, facet_tags = _read_xdmf(Path(path), comm)
-    return Domain(mesh, cell_tags, facet_tags, tube_centreline(cfg), "u-tube", cfg)
-
-
 # --------------------------------------------------------------------------------------------
 def _slab(cfg: GeometryConfig, comm) -> Domain:
     """A structured box [0, L] x [0, w]^2 of tetrahedra (identical on every stack)."""

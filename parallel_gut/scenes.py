@@ -143,7 +143,7 @@ def run(cfg: Config, out_dir, comm=MPI.COMM_WORLD, restart: str | None = None) -
             fields += mech.output_functions()
             quantities.append(("u", lambda: probes.evaluate(mech.displacement_out)))
             quantities.append(("pressure", lambda: probes.evaluate(mech.pressure_out)))
-        columns = [f"{name}.{q}" for name in names for q, _ in _columns(quantities)]
+        columns = [f"{name}.{q}" for name in names for q in _columns(quantities)]
 
     t_start = 0.0
     warmup_info = None
@@ -294,11 +294,9 @@ def run(cfg: Config, out_dir, comm=MPI.COMM_WORLD, restart: str | None = None) -
 
 
 def _columns(quantities):
+    """Column names of the probe quantities (a vector "u" has three)."""
     for name, _ in quantities:
-        if name == "u":
-            yield from (("u_x", None), ("u_y", None), ("u_z", None))
-        else:
-            yield name, None
+        yield from (("u_x", "u_y", "u_z") if name == "u" else (name,))
 
 
 def _crossed(t, t0, interval, dt_out) -> bool:
