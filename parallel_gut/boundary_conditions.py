@@ -52,10 +52,20 @@ def clamped(W, facet_tags, tags) -> list:
 
 # --------------------------------------------------------------------------------------------
 # Robin: the mesentery stiffness eta(r, s)
+# The cut-off |theta - theta0| = pi/2 is the tube's plane z = 0 for theta0 = 0, where gmsh
+# puts a whole row of nodes. Their coordinates come out of tabulate_dof_coordinates with
+# roundoff (1e-15) that depends on the cell that computed them, i.e. on the partition, so
+# without a tolerance eta jumps between eta_min and its inside value on some of them and
+# 1 and 2 ranks solve different problems. Nodes within this angle count as inside.
+CUTOFF_TOLERANCE_RAD = 1e-9
+
+
 def azimuthal_gaussian(theta, theta0: float, sigma: float):
-    """G(theta) of the paper: a Gaussian in theta - theta0, cut off beyond pi/2."""
+    """G(theta) of the paper: a Gaussian in theta - theta0, zero beyond pi/2 (the boundary
+    itself, to within ``CUTOFF_TOLERANCE_RAD``, is inside)."""
     dtheta = np.angle(np.exp(1j * (np.asarray(theta) - theta0)))
-    return np.where(np.abs(dtheta) <= 0.5 * np.pi, np.exp(-dtheta**2 / (2.0 * sigma**2)), 0.0)
+    inside = np.abs(dtheta) <= 0.5 * np.pi + CUTOFF_TOLERANCE_RAD
+    return np.where(inside, np.exp(-dtheta**2 / (2.0 * sigma**2)), 0.0)
 
 
 def eta_formula(s, r, theta, p: RobinConfig, s_min: float, s_max: float, R: float):

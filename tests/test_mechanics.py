@@ -281,7 +281,14 @@ def test_eta_formula_table_values():
     eta = lambda s, r, th: float(bc.eta_formula(s, r, th, p, 0.0, L, R))  # noqa: E731
     assert eta(0.0, R, 0.0) == pytest.approx(0.3)                  # eta_max at theta0, s_min
     assert eta(L, R, 0.0) == pytest.approx(0.1 + 0.2 * 1.5)        # (1 + beta) at s_max
-    assert eta(0.0, R, 0.5 * np.pi + 1e-9) == pytest.approx(0.1)   # G cut off beyond pi/2
+    assert eta(0.0, R, 0.5 * np.pi + 1e-6) == pytest.approx(0.1)   # G cut off beyond pi/2
+    # Nodes on the cut-off plane carry coordinate roundoff that depends on the partition:
+    # they must get one value whichever side of pi/2 the roundoff puts them.
+    on_cut = eta(0.0, R, 0.5 * np.pi)
+    assert on_cut > 0.1 + 1e-3
+    for wobble in (-3e-15, 3e-15, -1e-12, 1e-12):
+        assert eta(0.0, R, 0.5 * np.pi + wobble) == pytest.approx(on_cut, rel=1e-9)
+        assert eta(0.0, R, -0.5 * np.pi + wobble) == pytest.approx(on_cut, rel=1e-9)
     assert eta(0.0, 2 * R, 0.0) == pytest.approx(0.1 + 0.2 * math.exp(-0.2))
     sigma = np.pi / 3
     assert eta(0.0, R, 1.0) == pytest.approx(0.1 + 0.2 * math.exp(-1.0 / (2 * sigma**2)))
