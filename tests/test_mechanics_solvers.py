@@ -173,3 +173,44 @@ def test_contact_with_partner_tangent_keeps_newton_quadratic():
             if norms[k] < 1e-3 * norms[0] and norms[k + 1] > 1e-12:  # near, above round-off
                 orders.append(np.log(norms[k + 1] / norms[k]) / np.log(norms[k] / norms[k - 1]))
     assert orders and min(orders) > 1.7, (orders, solves)
+
+
+def _inflated_into_contact(comm):
+    """The U-tube of the test above, inflated into self-contact, on ``comm``: probe
+    displacements, max |u|, the contact forces on the two strips and the smallest gap."""
+    from parallel_gut.contact import SelfContact
+
+    cfg = config.load("mechanics-activation", ["mechanics.prescribed.amplitude=0.0",
+                                               "mechanics.lumen_pressure_kPa=2.5"])
+    domain = geometry.build(cfg.geometry, comm)
+    mech = Mechanics(domain, cfg.mechanics, contact=lambda V: SelfContact(
+        domain.mesh, domain.facet_tags, V_positions=V, cfg=cfg.contact, stiffness_kPa=5.0))
+    mech.set_prescribed_activation(0.0)
+    mech.solve()
+    mech.update_outputs()
+    stats = mech.contact.stats()
+    line = domain.centreline
+    s = np.linspace(1.0, line.length - 1.0, 9)
+    tube = cfg.geometry.tube
+    mid_wall = tube.outer_radius_cm - 0.5 * tube.wall_thickness_cm
+    points = line.point(s) + mid_wall * np.array([0.0, 0.0, 1.0])
+    probes = PointProbes(domain.mesh, points, [f"p{i}" for i in range(len(points))])
+    return (probes.evaluate(mech.displacement_out), mech.max_displacement(),
+            np.array(stats["contact_force"]), stats["smallest_gap_cm"], stats["active_points"])
+
+
+@pytest.mark.mpi(min_size=2)
+def test_self_contact_on_the_u_tube_one_and_two_ranks_agree(petsc_tight):
+    """The U-tube inflated into self-contact (mesentery springs, pairing iteration, partner
+    tangent): displacements, contact forces and the smallest gap agree between 1 and 2 ranks
+    to 1e-8, so the gathered search, the scatter back and the pairing rounds do not depend on
+    the partition."""
+    u1, umax1, f1, gap1, active1 = _inflated_into_contact(MPI.COMM_SELF)
+    u2, umax2, f2, gap2, active2 = _inflated_into_contact(MPI.COMM_WORLD)
+    assert active1 > 0 and np.linalg.norm(f1[0]) > 0.1          # really in contact
+    assert np.all(np.isfinite(u1)) and np.all(np.isfinite(u2))
+    assert active1 == active2
+    assert np.max(np.abs(u1 - u2)) < 1e-8, np.max(np.abs(u1 - u2))
+    assert abs(umax1 - umax2) < 1e-8
+    assert np.max(np.abs(f1 - f2)) < 1e-8 * np.linalg.norm(f1[0]), np.max(np.abs(f1 - f2))
+    assert abs(gap1 - gap2) < 1e-8
