@@ -142,8 +142,9 @@ def test_contact_with_partner_tangent_keeps_newton_quadratic():
     """The U-tube inflated by a lumen pressure until the facing walls of the two limbs touch,
     with parallel_gut.contact.SelfContact built on the mechanics' displacement space: the
     contact forces on the two surfaces are equal and opposite, and with the partner tangent
-    wired into the Jacobian every Newton solve converges quadratically (measured: 19 Newton
-    iterations in 7 pairing rounds, against 108 in 40 without the partner tangent)."""
+    wired into the Jacobian every Newton solve converges quadratically (measured: 27 Newton
+    iterations in 12 pairing rounds; without the partner tangent 220 in 60 rounds, a cap of
+    60 given for the measurement, without settling)."""
     from parallel_gut.contact import SelfContact
 
     cfg = config.load("mechanics-activation", ["mechanics.prescribed.amplitude=0.0",
