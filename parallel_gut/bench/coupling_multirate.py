@@ -8,6 +8,10 @@ relative to the largest reference displacement; also the peak displacement itsel
 """
 from __future__ import annotations
 
+import shutil
+import tempfile
+from pathlib import Path
+
 import numpy as np
 
 from .. import config, scenes
@@ -27,10 +31,21 @@ def _displacements(folder) -> np.ndarray:
 
 def run(out_dir, comm, quick: bool = False) -> dict:
     out = prepare(out_dir, comm)
+    # The scene runs are scratch (only their probes are compared): not left next to the JSON.
+    scratch = Path(comm.bcast(tempfile.mkdtemp(prefix="multirate-") if comm.rank == 0 else None))
+    try:
+        return _measure(out, scratch, comm, quick)
+    finally:
+        comm.barrier()
+        if comm.rank == 0:
+            shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _measure(out: Path, scratch: Path, comm, quick: bool) -> dict:
     values = (1, 5, 10) if quick else (1, 2, 5, 10)
     rows, ref = [], None
     for n in values:
-        folder = out / f"multirate-N{n}"
+        folder = scratch / f"N{n}"
         summary = scenes.run(config.load("mesentery", SETTINGS + [f"coupling.mechanics_every={n}"]),
                              folder, comm)
         u = _displacements(folder)
