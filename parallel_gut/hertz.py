@@ -475,8 +475,7 @@ def plot(result: dict, path) -> None:
 def run(cfg: Config, out_dir, comm=MPI.COMM_WORLD) -> dict:
     """The ``hertz`` scene: solve, write hertz.json, hertz.png, profile.csv, summary.json."""
     timer = PhaseTimer(comm)
-    output = RunOutput(out_dir, comm)
-    try:
+    with RunOutput(out_dir, comm) as output:
         result = simulate(cfg, comm, timer)
         summary = {"scene": cfg.scene.name, "description": cfg.scene.description,
                    "config": to_dict(cfg), "ranks": comm.size, "versions": compat.versions()}
@@ -491,6 +490,3 @@ def run(cfg: Config, out_dir, comm=MPI.COMM_WORLD) -> dict:
         summary["phases"] = timer.report()
         output.finish(summary)
         return summary
-    except BaseException:
-        output.abort()
-        raise

@@ -49,7 +49,9 @@ def write_json(path: Path, data) -> None:
 
 
 class RunOutput:
-    """The output directory of one run."""
+    """The output directory of one run. Used as ``with RunOutput(...) as output:``, a failure
+    inside the block (any exception, Ctrl-C included) removes the partial directory and
+    propagates; :meth:`finish` moves a complete run into place."""
 
     def __init__(self, out_dir: str | Path, comm=MPI.COMM_WORLD):
         self.comm = comm
@@ -124,6 +126,14 @@ class RunOutput:
             os.replace(self.dir, self.final)
         self.comm.barrier()
         return self.final
+
+    def __enter__(self) -> "RunOutput":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is not None:
+            self.abort()
+        return False
 
     def abort(self) -> None:
         """Remove the partial directory after a failure (not collective)."""

@@ -157,8 +157,7 @@ def run(cfg: Config, out_dir, comm=MPI.COMM_WORLD, restart: str | None = None) -
         with timer("restart"):
             t_start, last_drive = _restore(restart, comm, integrator, mech)
 
-    output = RunOutput(out_dir, comm)
-    try:
+    with RunOutput(out_dir, comm) as output:
         if cfg.output.fields:
             output.open_fields(domain.mesh, fields)
         output.open_probes(columns)
@@ -288,9 +287,6 @@ def run(cfg: Config, out_dir, comm=MPI.COMM_WORLD, restart: str | None = None) -
         summary["phases"] = timer.report()
         output.finish(summary)
         return summary
-    except BaseException:
-        output.abort()
-        raise
 
 
 def _columns(quantities):

@@ -79,3 +79,22 @@ def test_petsc_option_changes_the_scheme(cli, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["results"]["ep"]["scheme"] == "beuler"
     assert summary["results"]["ep"]["steps"] == 5          # fixed dt 0.1 s over 0.5 s
+
+
+def test_a_failed_run_leaves_the_previous_output_and_no_partial(tmp_path):
+    """A failure inside ``with RunOutput(...)`` removes DIR.partial and keeps the DIR of the
+    last complete run as it was; a finished run replaces it."""
+    from mpi4py import MPI
+    from parallel_gut.output import RunOutput
+
+    out = tmp_path / "run"
+    with RunOutput(out, MPI.COMM_SELF) as first:
+        first.path("kept.txt").write_text("first run")
+        first.finish({"run": 1})
+    with pytest.raises(RuntimeError, match="solver blew up"):
+        with RunOutput(out, MPI.COMM_SELF) as second:
+            second.path("half.txt").write_text("half written")
+            raise RuntimeError("solver blew up")
+    assert not (tmp_path / "run.partial").exists()
+    assert (out / "kept.txt").read_text() == "first run"
+    assert not (out / "half.txt").exists()
