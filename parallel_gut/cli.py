@@ -87,41 +87,41 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # argparse printed its one-line usage error
         return EXIT_INPUT if exc.code else 0
 
-    from .config import ConfigError, builtin_scenes, load
+    from parallel_gut.config import ConfigError, builtin_scenes, load
     if args.command == "scenes":
         if comm.rank == 0:
             for name, path in sorted(builtin_scenes().items()):
                 print(f"{name:20s} {load(str(name)).scene.description}")
         return 0
 
-    from .geometry import GeometryError
+    from parallel_gut.mesh.geometry import GeometryError
     try:
         if args.command == "report":
             if comm.rank == 0:
-                from .report import write
+                from parallel_gut.post.report import write
                 print(f"wrote {write(args.runs, args.out)}")
             return 0
         if args.command == "results":
-            from .results import write as write_results
+            from parallel_gut.post.results import write as write_results
             page = write_results(args.out, args.runs, comm)
             if comm.rank == 0:
                 print(f"wrote {page}")
             return 0
         if args.command == "bench":
-            from .bench import run_benchmark
+            from parallel_gut.bench import run_benchmark
             run_benchmark(args.name, args.out or "results/bench", comm, quick=args.quick)
             return 0
         cfg = load(args.scene, args.set)
     except (ConfigError, GeometryError) as err:
         return _fail(comm, str(err))
 
-    from . import scenes
-    from .checkpoint import CheckpointError
+    from parallel_gut import simulation
+    from parallel_gut.io.checkpoint import CheckpointError
     out = args.out or f"results/{cfg.scene.name}"
     if args.restart is not None and not Path(args.restart, "meta.json").exists():
         return _fail(comm, f"--restart {args.restart}: no checkpoint there (meta.json missing)")
     try:
-        summary = scenes.run(cfg, out, comm, restart=args.restart)
+        summary = simulation.run(cfg, out, comm, restart=args.restart)
     except (ConfigError, GeometryError, CheckpointError) as err:
         return _fail(comm, str(err))
     except Exception as err:  # a failure on one rank must not leave the others waiting

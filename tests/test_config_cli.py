@@ -85,7 +85,7 @@ def test_a_failed_run_leaves_the_previous_output_and_no_partial(tmp_path):
     """A failure inside ``with RunOutput(...)`` removes DIR.partial and keeps the DIR of the
     last complete run as it was; a finished run replaces it."""
     from mpi4py import MPI
-    from parallel_gut.output import RunOutput
+    from parallel_gut.io.output import RunOutput
 
     out = tmp_path / "run"
     with RunOutput(out, MPI.COMM_SELF) as first:

@@ -6,7 +6,8 @@ from dolfinx import fem
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from parallel_gut import config, hertz
+from parallel_gut import config
+from parallel_gut.verification import hertz
 from parallel_gut.config import ContactConfig
 
 E_U, NU_U, E_L, NU_L = 1000.0, 0.3, 3000.0, 0.25
@@ -121,7 +122,7 @@ def test_partner_tangent_in_a_mixed_space():
     rows in W. Newton stays exact and the pressure is the series-spring one."""
     import ufl
     from parallel_gut import compat
-    from parallel_gut.contact import SelfContact
+    from parallel_gut.contact.self_contact import SelfContact
 
     comm = MPI.COMM_WORLD
     mesh, ct, ft = hertz.two_blocks_mesh(comm, 2, (5, 3), (7, 4), gap=GAP, height=HEIGHT)

@@ -4,7 +4,9 @@ import pytest
 from dolfinx import fem, mesh as dmesh
 from mpi4py import MPI
 
-from parallel_gut import compat, contact, hertz
+from parallel_gut import compat
+from parallel_gut.contact import self_contact as contact
+from parallel_gut.verification import hertz
 from parallel_gut.config import ContactConfig
 
 GAP = 0.05

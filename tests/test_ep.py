@@ -3,9 +3,12 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from parallel_gut import analysis, config, geometry, verification
-from parallel_gut.electrophysiology import Electrophysiology, make_integrator
-from parallel_gut.probes import PointProbes
+from parallel_gut.post import analysis
+from parallel_gut import config
+from parallel_gut.mesh import geometry
+from parallel_gut.verification import ep as verification
+from parallel_gut.ep.model import Electrophysiology, make_integrator
+from parallel_gut.io.probes import PointProbes
 
 
 def test_spatial_rate_p1_manufactured_solution():
@@ -62,12 +65,12 @@ def test_slow_wave_frequency_falls_along_the_tube(tmp_path):
     """epsilon_i falls with s, so the ICC oscillates more slowly distally; the slow waves
     on a healthy tube have a period that grows along s, within the 4-7 cycles/min of gut
     slow waves."""
-    from parallel_gut import scenes
+    from parallel_gut import simulation
     cfg = config.load("ep-tube", ["geometry.tube.mesh_size_cm=0.5",
                                   "geometry.tube.contact_mesh_size_cm=0.5",
                                   "time.end_time_s=70", "output.lumen_probes=6",
                                   "output.fields=false"])
-    summary = scenes.run(cfg, tmp_path / "tube", MPI.COMM_SELF)
+    summary = simulation.run(cfg, tmp_path / "tube", MPI.COMM_SELF)
     probes = summary["results"]["probes"]
     s = np.array([p["s_cm"] for p in probes])
     period = np.array([p["period_s"] for p in probes])

@@ -6,7 +6,8 @@ import ufl
 from dolfinx import fem
 from mpi4py import MPI
 
-from parallel_gut import centreline, geometry
+from parallel_gut.mesh import centreline
+from parallel_gut.mesh import geometry
 from parallel_gut.config import GeometryConfig, TubeGeometry, Zone
 
 TUBE = TubeGeometry(mesh_size_cm=0.4, contact_mesh_size_cm=0.3)

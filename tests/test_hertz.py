@@ -5,7 +5,9 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from parallel_gut import config, hertz, scenes
+from parallel_gut import config
+from parallel_gut.verification import hertz
+from parallel_gut import simulation
 
 
 def test_hertz_formulas_are_consistent():
@@ -32,7 +34,7 @@ def test_coarse_hertz_run_lands_near_the_analytic_pressure(tmp_path):
     out = comm.bcast(str(out) if out else None, root=0)
     h = 0.06
     cfg = config.load("hertz", [f"hertz.mesh_size_contact_cm={h}", "contact.update=step"])
-    summary = scenes.run(cfg, out, comm)
+    summary = simulation.run(cfg, out, comm)
     if comm.rank == 0:
         r = summary["results"]
         assert r["p0_rel_error"] <= 0.06

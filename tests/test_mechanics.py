@@ -12,10 +12,14 @@ from dolfinx import mesh as dmesh
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from parallel_gut import boundary_conditions as bc
-from parallel_gut import centreline, compat, config, fibres, geometry
-from parallel_gut.material import Material
-from parallel_gut.mechanics import Mechanics, MechanicsDivergence, prescribed_smc_potential
+from parallel_gut.mechanics import boundary_conditions as bc
+from parallel_gut.mesh import centreline
+from parallel_gut import compat
+from parallel_gut import config
+from parallel_gut.mechanics import fibres
+from parallel_gut.mesh import geometry
+from parallel_gut.mechanics.material import Material
+from parallel_gut.mechanics.problem import Mechanics, MechanicsDivergence, prescribed_smc_potential
 
 MU, K1, K2 = 2.5, 5.14, 1.19
 

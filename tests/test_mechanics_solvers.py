@@ -7,10 +7,11 @@ import pytest
 import ufl
 from mpi4py import MPI
 
-from parallel_gut import boundary_conditions as bc
-from parallel_gut import config, geometry
-from parallel_gut.mechanics import Mechanics, prescribed_smc_potential
-from parallel_gut.probes import PointProbes
+from parallel_gut.mechanics import boundary_conditions as bc
+from parallel_gut import config
+from parallel_gut.mesh import geometry
+from parallel_gut.mechanics.problem import Mechanics, prescribed_smc_potential
+from parallel_gut.io.probes import PointProbes
 
 
 def slab(n, comm=MPI.COMM_WORLD):
@@ -145,7 +146,7 @@ def test_contact_with_partner_tangent_keeps_newton_quadratic():
     wired into the Jacobian every Newton solve converges quadratically (measured: 27 Newton
     iterations in 12 pairing rounds; without the partner tangent 220 in 60 rounds, a cap of
     60 given for the measurement, without settling)."""
-    from parallel_gut.contact import SelfContact
+    from parallel_gut.contact.self_contact import SelfContact
 
     cfg = config.load("mechanics-activation", ["mechanics.prescribed.amplitude=0.0",
                                                "mechanics.lumen_pressure_kPa=2.5"])
@@ -179,7 +180,7 @@ def test_contact_with_partner_tangent_keeps_newton_quadratic():
 def _inflated_into_contact(comm):
     """The U-tube of the test above, inflated into self-contact, on ``comm``: probe
     displacements, max |u|, the contact forces on the two strips and the smallest gap."""
-    from parallel_gut.contact import SelfContact
+    from parallel_gut.contact.self_contact import SelfContact
 
     cfg = config.load("mechanics-activation", ["mechanics.prescribed.amplitude=0.0",
                                                "mechanics.lumen_pressure_kPa=2.5"])

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from parallel_gut import config, scenes
+from parallel_gut import config
+from parallel_gut import simulation
 
 COARSE = ["geometry.tube.mesh_size_cm=0.5", "geometry.tube.contact_mesh_size_cm=0.35",
           "output.fields=false", "output.lumen_probes=8", "coupling.mechanics_every=10"]
@@ -19,7 +20,7 @@ WINDOW = ["warmup.duration_s=20", "time.end_time_s=24", "time.output_interval_s=
 
 def _run(scene, out, extra=(), comm=MPI.COMM_SELF, restart=None):
     cfg = config.load(scene, COARSE + WINDOW + list(extra))
-    return scenes.run(cfg, out, comm, restart=restart)
+    return simulation.run(cfg, out, comm, restart=restart)
 
 
 def _probes(folder):
@@ -82,7 +83,7 @@ def test_hernia_severe_delays_activation_in_and_past_the_zone(tmp_path):
     the slow waves are entrained and travel distally: the same wave needs longer to reach
     the strangulation zone (6-8.5 cm) and the tract past it, and no longer upstream.
     EP only, which is what differs between the two scenes."""
-    from parallel_gut.analysis import upward_crossings, wave_delay
+    from parallel_gut.post.analysis import upward_crossings, wave_delay
     extra = ["scene.physics=['ep']", "warmup.duration_s=60", "time.end_time_s=78",
              "output.lumen_probes=0", "output.fields=false", "time.output_interval_s=0.1",
              "geometry.tube.mesh_size_cm=0.5", "geometry.tube.contact_mesh_size_cm=0.35"]
@@ -91,7 +92,7 @@ def test_hernia_severe_delays_activation_in_and_past_the_zone(tmp_path):
     for scene in ("hernia-moderate", "hernia-severe"):
         cfg = config.load(scene, extra)
         cfg.output.probes = [config.Probe(name=f"p{s}", s_cm=s) for s in s_points]
-        scenes.run(cfg, tmp_path / scene, MPI.COMM_SELF)
+        simulation.run(cfg, tmp_path / scene, MPI.COMM_SELF)
         rows = _probes(tmp_path / scene)
         crossings = [upward_crossings(rows[:, 0], rows[:, 1 + i], cfg.ep.activation_threshold)
                      for i in range(len(s_points))]

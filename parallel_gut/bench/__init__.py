@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import importlib
 
-from ..config import ConfigError
+from parallel_gut.config import ConfigError
 
 BENCHMARKS = {
     "ep-convergence": "ep_convergence",

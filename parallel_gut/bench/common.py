@@ -5,8 +5,8 @@ import platform
 import time
 from pathlib import Path
 
-from .. import compat
-from ..output import write_json
+from parallel_gut import compat
+from parallel_gut.io.output import write_json
 
 
 def prepare(out_dir, comm) -> Path:

@@ -34,9 +34,11 @@ from dolfinx import fem
 from mpi4py import MPI
 from scipy.spatial import cKDTree
 
-from .. import compat, contact, hertz
-from ..config import ContactConfig
-from ..output import write_json
+from parallel_gut import compat
+from parallel_gut.contact import self_contact as contact
+from parallel_gut.verification import hertz
+from parallel_gut.config import ContactConfig
+from parallel_gut.io.output import write_json
 
 SIZES = (1000, 3000, 10000, 30000, 100000)
 QUICK_SIZES = (1000, 3000)
@@ -148,11 +150,12 @@ def _spawn_two_ranks(sizes, out: Path) -> list:
 def utube_fraction(comm) -> dict:
     """Contact update against one Newton iteration (assemble + solve) of the mechanics on
     the default U-tube, if parallel_gut.mechanics is usable."""
-    from .. import config as config_mod, geometry
+    from parallel_gut import config as config_mod
+    from parallel_gut.mesh import geometry
     cfg = config_mod.load("ep-tube")
     domain = geometry.build(cfg.geometry, comm)
     try:
-        from ..mechanics import Mechanics
+        from parallel_gut.mechanics.problem import Mechanics
     except Exception as err:  # pragma: no cover - depends on the state of the checkout
         return {"available": False, "reason": f"mechanics not importable: {err}"}
     made = []

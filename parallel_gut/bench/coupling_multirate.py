@@ -14,8 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import config, scenes
-from .common import prepare, pyplot, save
+from parallel_gut import config
+from parallel_gut import simulation
+from parallel_gut.bench.common import prepare, pyplot, save
 
 SETTINGS = ["geometry.tube.mesh_size_cm=0.5", "geometry.tube.contact_mesh_size_cm=0.35",
             "output.fields=false", "output.lumen_probes=8", "warmup.duration_s=20",
@@ -46,7 +47,7 @@ def _measure(out: Path, scratch: Path, comm, quick: bool) -> dict:
     rows, ref = [], None
     for n in values:
         folder = scratch / f"N{n}"
-        summary = scenes.run(config.load("mesentery", SETTINGS + [f"coupling.mechanics_every={n}"]),
+        summary = simulation.run(config.load("mesentery", SETTINGS + [f"coupling.mechanics_every={n}"]),
                              folder, comm)
         u = _displacements(folder)
         if ref is None:

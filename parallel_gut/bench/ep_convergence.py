@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import verification
-from .common import prepare, pyplot, save
+from parallel_gut.verification import ep as verification
+from parallel_gut.bench.common import prepare, pyplot, save
 
 SCHEMES = {"beuler": 1, "cn": 2, "arkimex": 2, "bdf": 2, "strang": 2}
 

@@ -18,10 +18,11 @@ from __future__ import annotations
 import numpy as np
 from mpi4py import MPI
 
-from .. import config, geometry
-from ..electrophysiology import Electrophysiology
-from ..verification import integrate
-from .common import prepare, pyplot, save
+from parallel_gut import config
+from parallel_gut.mesh import geometry
+from parallel_gut.ep.model import Electrophysiology
+from parallel_gut.verification.ep import integrate
+from parallel_gut.bench.common import prepare, pyplot, save
 
 T_END = 12.0
 TARGET = 0.01

@@ -15,8 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import config, hertz
-from ..output import write_json
+from parallel_gut import config
+from parallel_gut.verification import hertz
+from parallel_gut.io.output import write_json
 
 SIZES = (0.06, 0.03, 0.015, 0.0075)
 QUICK_SIZES = (0.1, 0.06)

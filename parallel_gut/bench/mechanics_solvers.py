@@ -19,9 +19,10 @@ import time
 import numpy as np
 from mpi4py import MPI
 
-from .. import config, geometry
-from ..mechanics import Mechanics
-from .common import prepare, pyplot, save
+from parallel_gut import config
+from parallel_gut.mesh import geometry
+from parallel_gut.mechanics.problem import Mechanics
+from parallel_gut.bench.common import prepare, pyplot, save
 
 NAME = "mechanics-solvers"
 SIZES = {"P1-P1": (0.35, 0.25, 0.18, 0.12), "P2-P1": (0.5, 0.35, 0.25, 0.18)}
@@ -78,7 +79,7 @@ def run(out_dir, comm, quick: bool = False) -> dict:
 
 def _dofs(mesh, element: str) -> int:
     """Global size of the mixed space without building it."""
-    from .. import compat
+    from parallel_gut import compat
     degree = 2 if element == "P2-P1" else 1
     n_u = compat.function_space(mesh, "Lagrange", degree).dofmap.index_map.size_global
     return 3 * n_u + mesh.topology.index_map(0).size_global

@@ -25,9 +25,9 @@ from __future__ import annotations
 import ufl
 from dolfinx import fem
 
-from . import compat
-from . import kinematics as kin
-from .config import MaterialTable, ZONE_KINDS, ZoneMaterial
+from parallel_gut import compat
+from parallel_gut.mechanics import kinematics as kin
+from parallel_gut.config import MaterialTable, ZONE_KINDS, ZoneMaterial
 
 # (name in ZoneMaterial, name of the DG0 field)
 PARAMETERS = (("mu_kPa", "mu"), ("k1_l_kPa", "k1_l"), ("k2_l", "k2_l"), ("k1_c_kPa", "k1_c"),
@@ -40,7 +40,7 @@ class Material:
     def __init__(self, mesh, cell_tags, table: MaterialTable | ZoneMaterial):
         """``table``: a MaterialTable (zones from ``cell_tags``, ZONE_ID numbering) or one
         ZoneMaterial for the whole mesh (``cell_tags`` ignored)."""
-        from .geometry import ZONE_ID
+        from parallel_gut.mesh.geometry import ZONE_ID
         Q0 = compat.function_space(mesh, "DG", 0)
         self.fields = {}
         for key, name in PARAMETERS:

@@ -13,7 +13,9 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from . import config, report, scenes
+from parallel_gut import config
+from parallel_gut.post import report
+from parallel_gut import simulation
 
 SCENES = ("unconfined", "mesentery", "hernia-moderate", "hernia-severe", "adhesion")
 
@@ -67,7 +69,7 @@ def write(out_file: str | Path, runs_dir: str | Path, comm=MPI.COMM_WORLD) -> Pa
     runs_dir = Path(runs_dir)
     for name in SCENES:
         if not (runs_dir / name / "summary.json").exists():
-            scenes.run(config.load(name), runs_dir / name, comm)
+            simulation.run(config.load(name), runs_dir / name, comm)
     if comm.rank != 0:
         return Path(out_file)
     out_file = Path(out_file)

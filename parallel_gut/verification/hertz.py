@@ -33,13 +33,13 @@ from dolfinx import fem, mesh as dmesh
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from . import compat
-from .config import Config, ContactConfig, HertzConfig, to_dict
-from .contact import CONTACT_1, CONTACT_2, SelfContact
-from .nonlinear import NonlinearProblem
-from .output import RunOutput, write_json
-from .probes import PointProbes
-from .timing import PhaseTimer
+from parallel_gut import compat
+from parallel_gut.config import Config, ContactConfig, HertzConfig, to_dict
+from parallel_gut.contact.self_contact import CONTACT_1, CONTACT_2, SelfContact
+from parallel_gut.solvers.snes import NonlinearProblem
+from parallel_gut.io.output import RunOutput, write_json
+from parallel_gut.io.probes import PointProbes
+from parallel_gut.timing import PhaseTimer
 
 TOP, BOTTOM, SIDES = 1, 2, 5  # facet tags besides CONTACT_1 (upper) and CONTACT_2 (lower)
 UPPER, FOUNDATION = 1, 2      # cell tags

@@ -16,9 +16,9 @@ from dolfinx import fem
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from . import geometry
-from .config import EPConfig, GeometryConfig, SlabGeometry, StimulusConfig
-from .electrophysiology import Electrophysiology, make_integrator
+from parallel_gut.mesh import geometry
+from parallel_gut.config import EPConfig, GeometryConfig, SlabGeometry, StimulusConfig
+from parallel_gut.ep.model import Electrophysiology, make_integrator
 
 
 def slab_domain(comm, length: float, width: float, n_along: int, n_across: int):

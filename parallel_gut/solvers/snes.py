@@ -27,7 +27,7 @@ import ufl
 from dolfinx import fem
 from petsc4py import PETSc
 
-from . import compat
+from parallel_gut import compat
 
 
 # Options that were put in the database as defaults (not by the user): a later problem with

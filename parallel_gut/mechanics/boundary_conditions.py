@@ -32,8 +32,8 @@ import numpy as np
 import ufl
 from dolfinx import fem
 
-from . import compat
-from .config import RobinConfig
+from parallel_gut import compat
+from parallel_gut.config import RobinConfig
 
 
 # --------------------------------------------------------------------------------------------

@@ -12,12 +12,15 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from . import analysis, checkpoint, compat, geometry
-from .config import Config, to_dict
-from .electrophysiology import Electrophysiology, make_integrator
-from .output import RunOutput
-from .probes import PointProbes
-from .timing import PhaseTimer
+from parallel_gut.post import analysis
+from parallel_gut.io import checkpoint
+from parallel_gut import compat
+from parallel_gut.mesh import geometry
+from parallel_gut.config import Config, to_dict
+from parallel_gut.ep.model import Electrophysiology, make_integrator
+from parallel_gut.io.output import RunOutput
+from parallel_gut.io.probes import PointProbes
+from parallel_gut.timing import PhaseTimer
 
 
 def probe_points_at_s(domain: geometry.Domain, cfg: Config, s) -> np.ndarray:
@@ -114,7 +117,7 @@ def run(cfg: Config, out_dir, comm=MPI.COMM_WORLD, restart: str | None = None) -
     the run continues from its time."""
     physics = set(cfg.scene.physics)
     if "hertz" in physics:  # the contact benchmark is a scene of its own (2-D, two bodies)
-        from . import hertz
+        from parallel_gut.verification import hertz
         return hertz.run(cfg, out_dir, comm)
     timer = PhaseTimer(comm)
 
@@ -127,7 +130,7 @@ def run(cfg: Config, out_dir, comm=MPI.COMM_WORLD, restart: str | None = None) -
             ep = Electrophysiology(domain, cfg.ep)
             integrator = make_integrator(ep)
         if "mechanics" in physics:
-            from .mechanics import Mechanics
+            from parallel_gut.mechanics.problem import Mechanics
             factory = None
             if "contact" in physics and cfg.contact.enabled:
                 factory = _contact_factory(cfg, domain)
@@ -303,7 +306,7 @@ def _crossed(t, t0, interval, dt_out) -> bool:
 
 def _contact_factory(cfg: Config, domain):
     """SelfContact on the mechanics' displacement space, penalty scaled with E ~ 6 mu."""
-    from .contact import SelfContact
+    from parallel_gut.contact.self_contact import SelfContact
 
     def make(V):
         E = 6.0 * cfg.mechanics.material.healthy.mu_kPa   # incompressible, Psi = mu (I1 - 3)

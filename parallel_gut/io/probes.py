@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from mpi4py import MPI
 
-from . import compat
+from parallel_gut import compat
 
 
 class PointProbes:

@@ -36,9 +36,9 @@ import ufl
 from dolfinx import fem
 from petsc4py import PETSc
 
-from . import compat
-from .config import EPConfig
-from .geometry import Domain, ZONE_ID
+from parallel_gut import compat
+from parallel_gut.config import EPConfig
+from parallel_gut.mesh.geometry import Domain, ZONE_ID
 
 FIELDS = ("smc_potential", "smc_recovery", "icc_potential", "icc_recovery")
 EXPLICIT_TS_TYPES = {"euler", "rk", "ssp", "mprk"}

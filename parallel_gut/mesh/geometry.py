@@ -29,9 +29,9 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from . import centreline as cl
-from . import compat
-from .config import GeometryConfig, ZONE_KINDS
+from parallel_gut.mesh import centreline as cl
+from parallel_gut import compat
+from parallel_gut.config import GeometryConfig, ZONE_KINDS
 
 END_PROXIMAL, END_DISTAL, CONTACT_1, CONTACT_2, OUTER, LUMEN = 1, 2, 3, 4, 5, 6
 FACET_NAMES = {END_PROXIMAL: "end_proximal", END_DISTAL: "end_distal", CONTACT_1: "contact_1",
@@ -69,7 +69,7 @@ def mesh_dir() -> Path:
     env = os.environ.get("PARALLEL_GUT_MESH_DIR")
     if env:
         return Path(env)
-    checkout = Path(__file__).resolve().parent.parent
+    checkout = Path(__file__).resolve().parents[2]
     if (checkout / "pyproject.toml").exists():
         return checkout / "meshes"
     return Path.home() / ".cache" / "parallel_gut" / "meshes"

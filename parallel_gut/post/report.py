@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import ConfigError
+from parallel_gut.config import ConfigError
 
 TABLE_KEYS = [("peak_displacement_cm", "peak |u| [cm]"), ("smallest_gap_cm", "smallest gap [cm]"),
               ("peak_contact_pressure_kPa", "peak contact pressure [kPa]"),

@@ -63,14 +63,14 @@ from dolfinx import fem
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from . import boundary_conditions as bc
-from . import compat
-from . import fibres as fibre_fields
-from . import kinematics as kin
-from .config import MechanicsConfig, PrescribedActivation
-from .geometry import CONTACT_1, CONTACT_2, END_DISTAL, END_PROXIMAL, LUMEN, OUTER, ZONE_ID
-from .material import Material
-from .nonlinear import NonlinearProblem
+from parallel_gut.mechanics import boundary_conditions as bc
+from parallel_gut import compat
+from parallel_gut.mechanics import fibres as fibre_fields
+from parallel_gut.mechanics import kinematics as kin
+from parallel_gut.config import MechanicsConfig, PrescribedActivation
+from parallel_gut.mesh.geometry import CONTACT_1, CONTACT_2, END_DISTAL, END_PROXIMAL, LUMEN, OUTER, ZONE_ID
+from parallel_gut.mechanics.material import Material
+from parallel_gut.solvers.snes import NonlinearProblem
 
 PREFIX = "mech_"
 
@@ -297,7 +297,7 @@ class Mechanics:
         else:
             self.bcs = []
         defaults = dict(SOLVER_OPTIONS[cfg.linear_solver])
-        from .nonlinear import set_default_options
+        from parallel_gut.solvers.snes import set_default_options
         set_default_options(self.prefix, defaults)
         pc_type = PETSc.Options().getString(self.prefix + "pc_type", "")
         self.uses_fieldsplit = pc_type == "fieldsplit"

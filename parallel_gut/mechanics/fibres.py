@@ -24,7 +24,7 @@ import numpy as np
 import ufl
 from dolfinx import fem
 
-from . import compat
+from parallel_gut import compat
 
 
 @dataclass

@@ -97,8 +97,8 @@ from mpi4py import MPI
 from petsc4py import PETSc
 from scipy.spatial import cKDTree
 
-from . import compat
-from .config import ContactConfig
+from parallel_gut import compat
+from parallel_gut.config import ContactConfig
 
 CONTACT_1, CONTACT_2 = 3, 4  # the facet tags of parallel_gut.geometry
 
