@@ -1,5 +1,5 @@
 """Contact mechanics: pressed blocks against the series-spring solution, force balance,
-augmented-Lagrangian convergence, rank independence."""
+augmented-Lagrangian convergence, rank independence, the contact loop in a mixed space."""
 import numpy as np
 import pytest
 from dolfinx import fem
@@ -7,8 +7,14 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from parallel_gut import config
-from parallel_gut.verification import hertz
 from parallel_gut.config import ContactConfig
+from parallel_gut.contact import ContactLoop, ContactModel, SelfContact, snes_hooks
+from parallel_gut.mechanics.linear_elasticity import ElasticContactProblem, lame
+from parallel_gut.mesh.blocks import BOTTOM, FOUNDATION, SIDES, TOP, UPPER, two_blocks_mesh
+from parallel_gut.mesh.hertz import hertz_mesh
+from parallel_gut.mesh.tags import CONTACT_1, CONTACT_2
+from parallel_gut.solvers.snes import SNESProblem
+from parallel_gut.verification import hertz
 
 E_U, NU_U, E_L, NU_L = 1000.0, 0.3, 3000.0, 0.25
 GAP, DELTA, HEIGHT = 0.05, 0.1, 1.0
@@ -27,15 +33,15 @@ def pressed_blocks(comm, gdim=2, degree=1, **contact_kw):
         DELTA - GAP = p (H/M_u + H/M_l) + penetration,   penetration = p / K0 (penalty);
     linear in x, so P1 and P2 reproduce it up to round-off."""
     cells = {2: ((5, 3), (7, 4)), 3: ((3, 3, 2), (4, 2, 2))}[gdim]
-    mesh, ct, ft = hertz.two_blocks_mesh(comm, gdim, *cells, gap=GAP, height=HEIGHT)
+    mesh, ct, ft = two_blocks_mesh(comm, gdim, *cells, gap=GAP, height=HEIGHT)
     vertical = gdim - 1
     delta = fem.Constant(mesh, PETSc.ScalarType(-DELTA))
-    bcs = [(hertz.BOTTOM, vertical, 0.0), (hertz.TOP, vertical, delta)]
-    bcs += [(hertz.SIDES, c, 0.0) for c in range(gdim - 1)]
-    bcs += [(hertz.TOP, c, 0.0) for c in range(gdim - 1)]
+    bcs = [(BOTTOM, vertical, 0.0), (TOP, vertical, delta)]
+    bcs += [(SIDES, c, 0.0) for c in range(gdim - 1)]
+    bcs += [(TOP, c, 0.0) for c in range(gdim - 1)]
     cfg = ContactConfig(**contact_kw)
-    problem = hertz.ElasticContactProblem(
-        mesh, ct, ft, {hertz.UPPER: (E_U, NU_U), hertz.FOUNDATION: (E_L, NU_L)}, bcs, cfg,
+    problem = ElasticContactProblem(
+        mesh, ct, ft, {UPPER: (E_U, NU_U), FOUNDATION: (E_L, NU_L)}, bcs, cfg,
         stiffness_kPa=E_U, degree=degree)
     info = problem.solve_step()
     return problem, info
@@ -58,7 +64,7 @@ def test_pressed_blocks_penalty_matches_series_springs_and_balances(gdim, degree
     vertical = gdim - 1
     assert upper[vertical] == pytest.approx(p * area, rel=1e-9)
     assert np.allclose(upper + lower, 0.0, atol=1e-9 * p)  # action = reaction
-    reaction = problem.reaction(hertz.TOP)
+    reaction = problem.reaction(TOP)
     assert np.allclose(reaction + upper, 0.0, atol=1e-9 * p)  # the upper block is in equilibrium
     # the penalty gap is uniform, -p/K0, on every paired point of both surfaces
     for s in (0, 1):
@@ -84,6 +90,7 @@ def test_augmented_lagrangian_drives_penetration_down_monotonically():
                                    augmented_lagrangian=True, al_max_iterations=30)
     sc = problem.contact
     history = np.array(info["al_history"])
+    assert info["converged"] and info["al_converged"]
     assert len(history) >= 4  # a soft penalty needs several Uzawa steps
     assert np.all(np.diff(history) < 0)
     assert history[-1] <= sc.al_tolerance
@@ -118,14 +125,14 @@ def test_one_and_two_ranks_give_the_same_hertz_solution():
 @pytest.mark.mpi
 def test_partner_tangent_in_a_mixed_space():
     """The same blocks solved in a mixed (u, p) space (p decoupled: p = 0), the way the
-    mechanics would use the contact: UFL split parts, the matrix numbering of W, Dirichlet
-    rows in W. Newton stays exact and the pressure is the series-spring one."""
+    mechanics uses the contact: UFL split parts, the matrix numbering of W given at
+    construction, Dirichlet rows in W, the SNES hooks and the loop of parallel_gut.contact.
+    Newton stays exact and the pressure is the series-spring one."""
     import ufl
     from parallel_gut import compat
-    from parallel_gut.contact.self_contact import SelfContact
 
     comm = MPI.COMM_WORLD
-    mesh, ct, ft = hertz.two_blocks_mesh(comm, 2, (5, 3), (7, 4), gap=GAP, height=HEIGHT)
+    mesh, ct, ft = two_blocks_mesh(comm, 2, (5, 3), (7, 4), gap=GAP, height=HEIGHT)
     W = compat.mixed_space(mesh, [("Lagrange", 1, (2,)), ("Lagrange", 1)])
     state = fem.Function(W)
     V, u_map = W.sub(0).collapse()
@@ -137,19 +144,20 @@ def test_partner_tangent_in_a_mixed_space():
     du, _ = ufl.split(trial)
     DG0 = compat.function_space(mesh, "DG", 0)
     lam, mu = fem.Function(DG0), fem.Function(DG0)
-    for tag, (E, nu) in {hertz.UPPER: (E_U, NU_U), hertz.FOUNDATION: (E_L, NU_L)}.items():
-        lam.x.array[ct.find(tag)], mu.x.array[ct.find(tag)] = hertz.lame(E, nu)
+    for tag, (E, nu) in {UPPER: (E_U, NU_U), FOUNDATION: (E_L, NU_L)}.items():
+        lam.x.array[ct.find(tag)], mu.x.array[ct.find(tag)] = lame(E, nu)
     eps = ufl.sym(ufl.grad(u))
     sigma = 2 * mu * eps + lam * ufl.tr(eps) * ufl.Identity(2)
-    sc = SelfContact(mesh, ft, (hertz.CONTACT_1, hertz.CONTACT_2), V,
-                     ContactConfig(update="step"), E_U)
-    sc.set_jacobian_numbering(W.dofmap.index_map.local_to_global(u_map.astype(np.int32)))
+    sc = SelfContact(mesh, ft, (CONTACT_1, CONTACT_2), V, ContactConfig(update="step"), E_U,
+                     jacobian_numbering=W.dofmap.index_map.local_to_global(
+                         u_map.astype(np.int32)))
+    assert isinstance(sc, ContactModel)
     residual = ufl.inner(sigma, ufl.sym(ufl.grad(v))) * ufl.dx + p * q * ufl.dx + \
         sc.residual(u, v)
     fdim = 1
     bcs = []
-    for tag, comp, value in ((hertz.BOTTOM, 1, 0.0), (hertz.TOP, 1, -DELTA), (hertz.TOP, 0, 0.0),
-                             (hertz.SIDES, 0, 0.0)):
+    for tag, comp, value in ((BOTTOM, 1, 0.0), (TOP, 1, -DELTA), (TOP, 0, 0.0),
+                             (SIDES, 0, 0.0)):
         sub = W.sub(0).sub(comp)
         dofs = fem.locate_dofs_topological(sub, fdim, ft.find(tag))
         bcs.append(fem.dirichletbc(fem.Constant(mesh, PETSc.ScalarType(value)), dofs, sub))
@@ -157,60 +165,48 @@ def test_partner_tangent_in_a_mixed_space():
     bc_local = np.concatenate([b.dof_indices()[0] for b in bcs])
     bc_global = W.dofmap.index_map.local_to_global(bc_local[bc_local < n_own].astype(np.int32))
 
-    def sync(w):
-        displacement.x.array[:] = w.x.array[u_map]
+    def synced():
+        displacement.x.array[:] = state.x.array[u_map]
+        return displacement
 
-    problem = hertz.ContactNewton(residual, state, bcs, prefix="mixedcontact_",
-                                  defaults={"snes_linesearch_type": "basic", "snes_rtol": 1e-10,
-                                            "snes_atol": 1e-9, "ksp_type": "preonly",
-                                            "pc_type": "lu",
-                                            "pc_factor_mat_solver_type": "mumps"})
-    problem.before_residual = lambda w: (sync(w), sc.refresh_partners(displacement))
-    problem.after_jacobian = lambda A: sc.add_partner_tangent(A, u, test=v, trial=du,
-                                                              bc_global=bc_global)
-    its = 0
-    for _ in range(4):  # pairing rounds (flat surfaces: the first one is final)
-        sync(state)
-        sc.update(displacement)
-        result = problem.solve()
-        assert result.converged
-        its += result.newton_its
-    sync(state)
-    sc.update(displacement)
+    problem = SNESProblem(residual, state, bcs, prefix="mixedcontact_",
+                          defaults={"snes_linesearch_type": "basic", "snes_rtol": 1e-10,
+                                    "snes_atol": 1e-9, "ksp_type": "preonly", "pc_type": "lu",
+                                    "pc_factor_mat_solver_type": "mumps"},
+                          **snes_hooks(sc, synced, u, test=v, trial=du, bc_global=bc_global))
+    rtol, atol = problem.snes.getTolerances()[:2]
+    res = ContactLoop(sc, problem.solve, problem.residual_norm, synced, rtol, atol).solve()
+    assert res.converged and res.pairing_rounds == 1  # flat surfaces: the first pairing holds
     force = sc.stats()["contact_force"]
     assert force[0][1] == pytest.approx(series_pressure(sc.K0), rel=1e-9)
     assert force[1][1] == pytest.approx(-series_pressure(sc.K0), rel=1e-9)
-    assert its <= 3 + 3  # exact Newton: two iterations, then converged rounds
+    assert res.newton_its <= 3  # exact Newton
 
 
 @pytest.mark.mpi
-def test_outer_loop_without_partner_tangent_reaches_the_same_state():
-    """The mechanics' way: search before each solve, own-side tangent only, then
-    ``augmented_lagrangian_update`` as the outer loop (re-solve while the pairing is stale,
-    Uzawa once it is consistent). On a curved contact it needs many more solves than with
-    the partner tangent, but reaches the same state (load to 1e-3, penetration <= tol)."""
+def test_loop_without_partner_tangent_reaches_the_same_state():
+    """The own-side tangent alone (no partner refresh): the same loop (search before each
+    solve, re-solve while the residual under the new pairing is not converged, Uzawa once
+    it is) needs many more solves on a curved contact than with the partner tangent, but
+    reaches the same state (load to 1e-6, penetration <= tol)."""
     comm = MPI.COMM_WORLD
     hc = config.load("hertz", ["hertz.mesh_size_contact_cm=0.1"]).hertz
-    mesh, ct, ft = hertz.hertz_mesh(hc, comm)
+    mesh, ct, ft = hertz_mesh(hc, comm)
     E_star = hertz.effective_modulus(7000.0, 0.3, 70000.0, 0.45)
     results = {}
     for tangent in (True, False):
         cfg = ContactConfig(partner_tangent=tangent, augmented_lagrangian=True,
                             al_max_iterations=60, max_pairing_iterations=60)
         delta = fem.Constant(mesh, PETSc.ScalarType(-0.125))
-        problem = hertz.ElasticContactProblem(
-            mesh, ct, ft, {hertz.UPPER: (7000.0, 0.3), hertz.FOUNDATION: (70000.0, 0.45)},
-            [(hertz.BOTTOM, None, 0.0), (hertz.TOP, 0, 0.0), (hertz.TOP, 1, delta)], cfg,
+        problem = ElasticContactProblem(
+            mesh, ct, ft, {UPPER: (7000.0, 0.3), FOUNDATION: (70000.0, 0.45)},
+            [(BOTTOM, None, 0.0), (TOP, 0, 0.0), (TOP, 1, delta)], cfg,
             E_star, cell_size_cm=0.1, prefix=f"outer{int(tangent)}_")
+        info = problem.solve_step()
         sc = problem.contact
-        sc.update(problem.u)
-        solves = [problem.problem.solve()]
-        while sc.augmented_lagrangian_update(problem.u):
-            sc.update(problem.u)
-            solves.append(problem.problem.solve())
-        assert all(r.converged for r in solves) and sc.al_converged
+        assert info["converged"] and info["al_converged"]
         assert sc.stats()["max_penetration_cm"] <= sc.al_tolerance
-        results[tangent] = (-problem.reaction(hertz.TOP)[1], len(solves))
+        results[tangent] = (-problem.reaction(TOP)[1], info["solves"])
     (load_t, solves_t), (load_n, solves_n) = results[True], results[False]
-    assert load_n == pytest.approx(load_t, rel=1e-3)
+    assert load_n == pytest.approx(load_t, rel=1e-6)
     assert solves_n > solves_t

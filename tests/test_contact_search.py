@@ -5,9 +5,11 @@ from dolfinx import fem, mesh as dmesh
 from mpi4py import MPI
 
 from parallel_gut import compat
-from parallel_gut.contact import self_contact as contact
-from parallel_gut.verification import hertz
 from parallel_gut.config import ContactConfig
+from parallel_gut.contact import SelfContact
+from parallel_gut.contact import closest_point as cp
+from parallel_gut.mesh.blocks import two_blocks_mesh
+from parallel_gut.mesh.tags import CONTACT_1, CONTACT_2
 
 GAP = 0.05
 
@@ -19,7 +21,7 @@ def test_projection_satisfies_the_closest_point_condition():
     for nv, gdim in ((2, 2), (2, 3), (3, 3)):
         verts = rng.standard_normal((4000, nv, gdim))
         x = 2.0 * rng.standard_normal((4000, gdim))
-        y, w, d2 = contact.closest_point_on_simplices(x, verts)
+        y, w, d2 = cp.closest_point_on_simplices(x, verts)
         assert np.all(w >= -1e-12) and np.allclose(w.sum(axis=1), 1.0)
         assert np.allclose(np.einsum("ij,ijk->ik", w, verts), y)
         assert np.allclose(((x - y) ** 2).sum(axis=1), d2)
@@ -44,7 +46,7 @@ def _field(gdim, seed):
 
 def _surface_simplices(mesh, facet_tags, tag, f, degree):
     """The opposite surface as piecewise-linear simplices through its current dof positions,
-    built from the mesh geometry (independently of contact.py's dof bookkeeping)."""
+    built from the mesh geometry (independently of the contact's dof bookkeeping)."""
     gdim = mesh.geometry.dim
     facets = facet_tags.find(tag)
     facets = facets[facets < mesh.topology.index_map(gdim - 1).size_local]
@@ -70,10 +72,10 @@ def _surface_simplices(mesh, facet_tags, tag, f, degree):
 
 def _search(comm, gdim, degree, seed=3, **cfg_kw):
     cells = {2: ((7, 3), (10, 3)), 3: ((4, 5, 2), (5, 3, 2))}[gdim]
-    mesh, _, ft = hertz.two_blocks_mesh(comm, gdim, *cells, gap=GAP)
+    mesh, _, ft = two_blocks_mesh(comm, gdim, *cells, gap=GAP)
     V = compat.function_space(mesh, "Lagrange", degree, (gdim,))
     cfg = ContactConfig(search_radius_cm=0.25, normal_opposition_min=-1.0, **cfg_kw)
-    sc = contact.SelfContact(mesh, ft, (contact.CONTACT_1, contact.CONTACT_2), V, cfg, 1000.0)
+    sc = SelfContact(mesh, ft, (CONTACT_1, CONTACT_2), V, cfg, 1000.0)
     u = fem.Function(V)
     f = _field(gdim, seed)
     u.interpolate(f)
@@ -86,13 +88,13 @@ def _search(comm, gdim, degree, seed=3, **cfg_kw):
 def test_kdtree_gap_equals_brute_force_closest_point(gdim, degree):
     mesh, ft, sc, f = _search(MPI.COMM_SELF, gdim, degree)
     total_paired = 0
-    for s, opposite in ((0, contact.CONTACT_2), (1, contact.CONTACT_1)):
+    for s, opposite in ((0, CONTACT_2), (1, CONTACT_1)):
         simplices = _surface_simplices(mesh, ft, opposite, f, degree)
         data = sc.surface_data(s)
-        _, w, d = contact.brute_force_nearest_facets(data["x"], simplices)
+        _, w, d = cp.brute_force_nearest_facets(data["x"], simplices)
         within = d <= sc.radius
         assert np.array_equal(data["paired"], within)
-        y = np.einsum("ij,ijk->ik", w, simplices[contact.brute_force_nearest_facets(
+        y = np.einsum("ij,ijk->ik", w, simplices[cp.brute_force_nearest_facets(
             data["x"], simplices)[0]])
         ok = data["paired"]
         assert np.allclose(np.linalg.norm(data["x"][ok] - data["partner"][ok], axis=1), d[ok],
@@ -137,9 +139,9 @@ def test_one_and_two_ranks_give_the_same_gaps(gdim):
 
 def test_search_is_skipped_when_the_surfaces_are_apart_and_resumes_when_they_meet():
     comm = MPI.COMM_SELF
-    mesh, _, ft = hertz.two_blocks_mesh(comm, 2, (6, 2), (8, 2), gap=1.0)
+    mesh, _, ft = two_blocks_mesh(comm, 2, (6, 2), (8, 2), gap=1.0)
     V = compat.function_space(mesh, "Lagrange", 1, (2,))
-    sc = contact.SelfContact(mesh, ft, (contact.CONTACT_1, contact.CONTACT_2), V,
+    sc = SelfContact(mesh, ft, (CONTACT_1, CONTACT_2), V,
                              ContactConfig(search_radius_cm=0.2), 1000.0)
     u = fem.Function(V)
     sc.update(u)
@@ -158,7 +160,7 @@ def test_search_is_skipped_when_the_surfaces_are_apart_and_resumes_when_they_mee
 def _corner_contact(comm, **cfg_kw):
     """One block whose top face (tag 3) and right face (tag 4) meet at an edge: every pair
     found there is a false self-pair (the surfaces touch in the reference configuration)."""
-    mesh, _, ft = hertz.two_blocks_mesh(comm, 2, (6, 6), (2, 2), gap=0.5)
+    mesh, _, ft = two_blocks_mesh(comm, 2, (6, 6), (2, 2), gap=0.5)
     fdim = 1
     top = dmesh.locate_entities_boundary(mesh, fdim, lambda x: np.isclose(x[1], 1.0))
     right = dmesh.locate_entities_boundary(mesh, fdim, lambda x: np.isclose(x[0], 1.0) &
@@ -168,7 +170,7 @@ def _corner_contact(comm, **cfg_kw):
     order = np.argsort(idx)
     tags = dmesh.meshtags(mesh, fdim, idx[order], val[order])
     V = compat.function_space(mesh, "Lagrange", 1, (2,))
-    sc = contact.SelfContact(mesh, tags, (3, 4), V, ContactConfig(search_radius_cm=0.8, **cfg_kw),
+    sc = SelfContact(mesh, tags, (3, 4), V, ContactConfig(search_radius_cm=0.8, **cfg_kw),
                              1000.0)
     sc.update(fem.Function(V))
     return sc

@@ -34,7 +34,7 @@ def test_coarse_hertz_run_lands_near_the_analytic_pressure(tmp_path):
     out = comm.bcast(str(out) if out else None, root=0)
     h = 0.06
     cfg = config.load("hertz", [f"hertz.mesh_size_contact_cm={h}", "contact.update=step"])
-    summary = simulation.run(cfg, out, comm)
+    summary = simulation.run_scene(cfg, out, comm)
     if comm.rank == 0:
         r = summary["results"]
         assert r["p0_rel_error"] <= 0.06

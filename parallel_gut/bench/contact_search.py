@@ -35,10 +35,13 @@ from mpi4py import MPI
 from scipy.spatial import cKDTree
 
 from parallel_gut import compat
-from parallel_gut.contact import self_contact as contact
-from parallel_gut.verification import hertz
+from parallel_gut.bench.common import prepare, pyplot, save
 from parallel_gut.config import ContactConfig
+from parallel_gut.contact import SelfContact
+from parallel_gut.contact.closest_point import brute_force_nearest_nodes
 from parallel_gut.io.output import write_json
+from parallel_gut.mesh.blocks import two_blocks_mesh
+from parallel_gut.mesh.tags import CONTACT_1, CONTACT_2
 
 SIZES = (1000, 3000, 10000, 30000, 100000)
 QUICK_SIZES = (1000, 3000)
@@ -50,9 +53,9 @@ def _tmax(comm, value: float) -> float:
     return comm.allreduce(float(value), op=MPI.MAX)
 
 
-def _nearest_nodes_times(comm, sc: contact.SelfContact):
+def _nearest_nodes_times(comm, sc: SelfContact):
     """Paper-style nearest-node gap on the full opposite surface: k-d tree vs brute force."""
-    x = sc._positions()
+    x = sc.positions()
     clouds = [np.concatenate(comm.allgather(x[sc.points[s]])) for s in (0, 1)]
     t_kd = t_bf = 0.0
     fraction = 1.0
@@ -67,7 +70,7 @@ def _nearest_nodes_times(comm, sc: contact.SelfContact):
             fraction = min(fraction, n_sample / len(queries))
         sample = queries[:n_sample]
         t0 = time.perf_counter()
-        _, d_bf = contact.brute_force_nearest_nodes(sample, nodes, chunk=512)
+        _, d_bf = brute_force_nearest_nodes(sample, nodes, chunk=512)
         t_bf += (time.perf_counter() - t0) * len(queries) / max(n_sample, 1)
         within = np.isfinite(d_kd[:n_sample])
         assert np.allclose(d_kd[:n_sample][within], d_bf[within], atol=1e-12)
@@ -76,11 +79,10 @@ def _nearest_nodes_times(comm, sc: contact.SelfContact):
 
 def measure(comm, n_points: int) -> dict:
     m = max(int(round(np.sqrt(n_points))) - 1, 2)
-    mesh, _, ft = hertz.two_blocks_mesh(comm, 3, (m, m, 1), (m + 1, m + 1, 1), gap=0.01,
+    mesh, _, ft = two_blocks_mesh(comm, 3, (m, m, 1), (m + 1, m + 1, 1), gap=0.01,
                                         height=0.1)
     V = compat.function_space(mesh, "Lagrange", 1, (3,))
-    sc = contact.SelfContact(mesh, ft, (contact.CONTACT_1, contact.CONTACT_2), V,
-                             ContactConfig(), stiffness_kPa=1000.0)
+    sc = SelfContact(mesh, ft, (CONTACT_1, CONTACT_2), V, ContactConfig(), stiffness_kPa=1000.0)
     u = fem.Function(V)
     u.interpolate(lambda x: np.vstack([0 * x[0], 0 * x[0], np.where(
         x[2] > 0.105, -0.012 + 0.004 * np.sin(15 * x[0]) * np.cos(11 * x[1]), 0.0)]))
@@ -151,23 +153,19 @@ def utube_fraction(comm) -> dict:
     """Contact update against one Newton iteration (assemble + solve) of the mechanics on
     the default U-tube, if parallel_gut.mechanics is usable."""
     from parallel_gut import config as config_mod
-    from parallel_gut.mesh import geometry
+    from parallel_gut.mesh import build
     cfg = config_mod.load("ep-tube")
-    domain = geometry.build(cfg.geometry, comm)
+    domain = build(cfg.geometry, comm)
     try:
-        from parallel_gut.mechanics.problem import Mechanics
+        from parallel_gut.mechanics import Mechanics, MixedSpaces
     except Exception as err:  # pragma: no cover - depends on the state of the checkout
         return {"available": False, "reason": f"mechanics not importable: {err}"}
-    made = []
-
-    def factory(V):  # on the mechanics' own collapsed displacement space
-        made.append(contact.SelfContact(domain.mesh, domain.facet_tags,
-                                        (contact.CONTACT_1, contact.CONTACT_2), V, cfg.contact,
-                                        stiffness_kPa=10.0))
-        return made[-1]
     try:
-        mech = Mechanics(domain, cfg.mechanics, contact=factory)
-        sc = made[0]
+        spaces = MixedSpaces(domain.mesh, cfg.mechanics.element)
+        sc = SelfContact(domain.mesh, domain.facet_tags, (CONTACT_1, CONTACT_2),
+                         spaces.displacement_space, cfg.contact, stiffness_kPa=10.0,
+                         jacobian_numbering=spaces.displacement_jacobian_numbering())
+        mech = Mechanics(domain, cfg.mechanics, spaces=spaces, contact=sc)
         mech.set_lumen_pressure(0.5)
         before = sc.stats()
         t0 = time.perf_counter()
@@ -202,10 +200,7 @@ def utube_fraction(comm) -> dict:
 
 
 def run(out_dir, comm, quick: bool = False) -> dict:
-    out = Path(out_dir)
-    if comm.rank == 0:
-        out.mkdir(parents=True, exist_ok=True)
-    comm.barrier()
+    out = prepare(out_dir, comm)
     sizes = QUICK_SIZES if quick else SIZES
     rows = rows_for(comm, sizes)
     if comm.size == 1:
@@ -223,17 +218,13 @@ def run(out_dir, comm, quick: bool = False) -> dict:
                   flush=True)
     result = {"rows": rows, "utube": utube,
               "targets": {"speedup_at_1e5": 100, "utube_fraction": 0.05}}
-    if comm.rank == 0:
-        write_json(out / "contact-search.json", result)
-        _plot(rows, out / "contact-search.png")
-    return result
+    return save(out, "contact-search", result, comm,
+                _figure(rows) if comm.rank == 0 else None)
 
 
-def _plot(rows, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
+def _figure(rows):
+    """Wall time and time saving against the number of contact points, 1 and 2 ranks."""
+    fig, (ax1, ax2) = pyplot().subplots(1, 2, figsize=(11, 4.2))
     for ranks, marker in ((1, "o"), (2, "s")):
         sel = [r for r in rows if r["ranks"] == ranks]
         if not sel:
@@ -258,8 +249,7 @@ def _plot(rows, path):
     ax2.set_ylabel("time saving [%]")
     ax2.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    return fig
 
 
 def _worker(argv) -> None:

@@ -1,8 +1,9 @@
 """``bench hertz``: the Hertz-type benchmark at several mesh sizes, penalty vs augmented
 Lagrangian, plus how often the contact search must run.
 
-hertz.json holds ``runs`` (one per method and h: method, h, p0_rel_error, a_rel_error,
-a_error_over_h, max_penetration_over_h, force_imbalance, newton_its, wall_s) and
+hertz.json (with the provenance of :func:`parallel_gut.bench.common.save`) holds ``runs``
+(one per method and h: method, h, p0_rel_error, a_rel_error, a_error_over_h,
+max_penetration_over_h, force_imbalance, newton_its, wall_s) and
 ``update_study`` (h = 0.03, augmented Lagrangian: search per Newton iteration or per solve,
 with and without the partner tangent; and the paper's per-reference-area traction).
 hertz.png: p(x) against Hertz at the finest mesh, the errors against h, the foundation vs
@@ -11,13 +12,11 @@ size, penetration <= 1 % of h with the augmented Lagrangian.
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from parallel_gut import config
+from parallel_gut.bench.common import prepare, pyplot, save
 from parallel_gut.verification import hertz
-from parallel_gut.io.output import write_json
 
 SIZES = (0.06, 0.03, 0.015, 0.0075)
 QUICK_SIZES = (0.1, 0.06)
@@ -38,9 +37,7 @@ def _summary(method, h, r):
 
 
 def run(out_dir, comm, quick: bool = False) -> dict:
-    out = Path(out_dir)
-    if comm.rank == 0:
-        out.mkdir(parents=True, exist_ok=True)
+    out = prepare(out_dir, comm)
     sizes = QUICK_SIZES if quick else SIZES
     runs, finest = [], {}
     for h in sizes:
@@ -80,14 +77,13 @@ def run(out_dir, comm, quick: bool = False) -> dict:
                   f"{entry['converged']}  p0 error {100 * entry['p0_rel_error']:.2f} %  "
                   f"{entry['wall_s']:.1f} s", flush=True)
 
-    result = {"runs": runs, "update_study": study, "ranks": comm.size,
+    best = [e for e in runs if e["h"] == sizes[-1] and e["method"] == "augmented_lagrangian"][0]
+    result = {"runs": runs, "update_study": study, "finest_augmented_lagrangian": best,
               "targets": {"p0_rel_error": 0.05, "a_error_over_h": 1.0,
                           "max_penetration_over_h_augmented_lagrangian": 0.01}}
+    figure = _figure(runs, finest) if comm.rank == 0 else None  # profiles: rank 0 only
+    result = save(out, "hertz", result, comm, figure)
     if comm.rank == 0:
-        best = [e for e in runs if e["h"] == sizes[-1] and e["method"] == "augmented_lagrangian"][0]
-        result["finest_augmented_lagrangian"] = best
-        write_json(out / "hertz.json", result)
-        _plot(runs, finest, out / "hertz.png")
         print(f"bench hertz: finest mesh (h = {best['h']}) with the augmented Lagrangian: "
               f"p0 error {100 * best['p0_rel_error']:.2f} % (target 5 %), a error "
               f"{best['a_error_over_h']:.2f} h (target 1), penetration "
@@ -95,11 +91,9 @@ def run(out_dir, comm, quick: bool = False) -> dict:
     return result
 
 
-def _plot(runs, finest, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+def _figure(runs, finest):
+    """p(x) at the finest mesh, errors against h, the foundation displacement curve."""
+    fig, axes = pyplot().subplots(1, 3, figsize=(15, 4.2))
     r = finest["augmented_lagrangian"]
     a, p0 = r["hertz"]["a_cm"], r["hertz"]["p0_kPa"]
     xs = np.linspace(-1.3 * a, 1.3 * a, 400)
@@ -134,5 +128,4 @@ def _plot(runs, finest, path):
     ax.set_ylabel("foundation top displacement [cm]")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    return fig

@@ -1,0 +1,160 @@
+"""The partner side of the contact linearisation, which UFL cannot express.
+
+With P = dy/du (rows: the paired points, columns: the nodes of their partner sub-facets,
+entries: the barycentric weights, one copy per component) and M_g the part of the own-side
+tangent that comes through the gap (:meth:`Penalty.gap_stiffness`), the partner's motion
+adds -M_g P to the Jacobian. :meth:`PartnerTangent.refresh` moves the partner points with
+the displacement inside a linearisation, y = P (X + u), so that the residual matches that
+tangent. P is built once per pairing, by :func:`coupling_matrix`, in V's own numbering (for
+the refresh) and in the solver's matrix numbering (for the tangent; the same matrix when
+the two numberings agree). Timer phases ``contact.refresh`` and ``contact.tangent``.
+"""
+from __future__ import annotations
+
+import numpy as np
+import ufl
+from dolfinx import fem
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from parallel_gut import compat
+
+
+def coupling_matrix(rows, cols, weights, sizes, row_start: int, comm) -> PETSc.Mat:
+    """The CSR matrix with, for each point i and component k, row ``rows[i, k]`` holding
+    ``weights[i, j]`` in column ``cols[i, j, k]`` (j over the partner nodes).
+
+    ``rows`` (n, gdim) and ``cols`` (n, nv, gdim) are global indices, the rows owned by this
+    rank (``row_start`` = its first row); ``sizes`` = ((local rows, global rows), (local
+    columns, global columns)) as PETSc takes them."""
+    n_rows = sizes[0][0]
+    gdim = rows.shape[1]
+    nv = cols.shape[1] if len(cols) else gdim
+    local = (rows - row_start).ravel()  # (n * gdim,) component rows
+    if len(local) and (local.min() < 0 or local.max() >= n_rows):
+        raise ValueError("contact points must be owned rows of the Jacobian")
+    counts = np.zeros(n_rows, dtype=np.int64)
+    counts[local] = nv
+    indptr = np.concatenate([[0], np.cumsum(counts)]).astype(PETSc.IntType)
+    col = cols.transpose(0, 2, 1).reshape(-1, nv)  # (n * gdim, nv): component k of the nodes
+    val = np.repeat(weights[:, None, :], gdim, axis=1).reshape(-1, nv)
+    order = np.argsort(local, kind="stable")
+    col, val = col[order], val[order]
+    srt = np.argsort(col, axis=1)  # PETSc wants sorted column indices within a row
+    col = np.take_along_axis(col, srt, 1).ravel().astype(PETSc.IntType)
+    val = np.take_along_axis(val, srt, 1).ravel().astype(PETSc.ScalarType)
+    P = PETSc.Mat().createAIJ(sizes, csr=(indptr, col, val), comm=comm)
+    P.assemble()
+    return P
+
+
+def add_into(A: PETSc.Mat, C: PETSc.Mat) -> None:
+    """A += C, C's entries possibly outside A's pattern; calls A.assemble().
+
+    Only C's nonzero entries are inserted (M_g has the whole surface's pattern but is zero
+    where no point is active); new locations are allowed. Each row that overflows A's
+    storage costs a reallocation, once: zeroEntries keeps the grown pattern. Not an AXPY with
+    DIFFERENT_NONZERO_PATTERN: it replaces the matrix internals, which in parallel loses
+    dolfinx's off-process assembly setup and on PETSc 3.22 leaves the preconditioner on its
+    old factorisation (silently wrong LU solves)."""
+    A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
+    indptr, indices, values = C.getValuesCSR()
+    rstart = C.getOwnershipRange()[0]
+    nonzero = values != 0.0
+    running = np.concatenate([[0], np.cumsum(nonzero)])
+    counts = running[indptr[1:]] - running[indptr[:-1]]  # nonzeros per row
+    for i in np.nonzero(counts)[0]:
+        sl = slice(indptr[i], indptr[i + 1])
+        keep = nonzero[sl]
+        A.setValues(rstart + int(i), indices[sl][keep], values[sl][keep],
+                    addv=PETSc.InsertMode.ADD_VALUES)
+    A.assemble()
+
+
+class PartnerTangent:
+    """-M_g P and the partner refresh for the pairing of the last search.
+
+    ``numbering`` (n_local, gdim): the global index in the solver's matrix of every local
+    unrolled dof of V. ``counts``: refreshes, tangents."""
+
+    def __init__(self, surface, penalty, numbering, timer):
+        self.surface, self.penalty, self.timer = surface, penalty, timer
+        self.numbering = numbering
+        self.same_numbering = surface.comm.allreduce(  # the same choice on every rank
+            bool(np.array_equal(numbering, surface.own_numbering)), op=MPI.LAND)
+        self._work_x, self._work_y = fem.Function(surface.V), fem.Function(surface.V)
+        self._forms: dict = {}
+        self._matrices: dict = {}
+        self.pairing = None
+        self.counts = {"refreshes": 0, "tangents": 0}
+
+    def set_pairing(self, pairing) -> None:
+        """A new search: the cached P go."""
+        for P in self._matrices.values():
+            P.destroy()
+        self._matrices = {}
+        self.pairing = pairing
+
+    def _matrix(self, sizes, row_start: int, target: bool) -> PETSc.Mat:
+        """P with rows and columns in the matrix numbering (``target``) or V's own."""
+        pr = self.pairing
+        target = target and not self.same_numbering
+        key = (sizes, row_start, target)
+        if key not in self._matrices:
+            rows, cols = (pr.rows_target, pr.cols_target) if target else (pr.rows, pr.cols)
+            self._matrices[key] = coupling_matrix(rows, cols, pr.weights, sizes, row_start,
+                                                  self.surface.comm)
+        return self._matrices[key]
+
+    def partner_matrix(self) -> PETSc.Mat:
+        """P = dy/du over V's unrolled global dofs (cached per pairing)."""
+        V, gdim = self.surface.V, self.surface.gdim
+        n, N = self.surface.n_owned * gdim, V.dofmap.index_map.size_global * gdim
+        return self._matrix(((n, N), (n, N)), V.dofmap.index_map.local_range[0] * gdim, False)
+
+    def refresh(self, displacement: fem.Function) -> None:
+        """Partner points y = P (X + u) with the pairing (facets, weights, normals) of the
+        last search; one MatMult, collective."""
+        with self.timer.phase("contact.refresh"):
+            gdim, partner = self.surface.gdim, self.penalty.partner
+            P = self.partner_matrix()
+            position = self._work_x
+            position.x.array[:] = self.surface.X.ravel() + displacement.x.array
+            y = self._work_y
+            P.mult(compat.petsc_vec(position), compat.petsc_vec(y))
+            rows = self.pairing.points
+            part = partner.x.array.reshape(-1, gdim)
+            part[rows] = y.x.array.reshape(-1, gdim)[rows]
+            partner.x.scatter_forward()
+        self.counts["refreshes"] += 1
+
+    def add(self, A: PETSc.Mat, u, test=None, trial=None, bc_dofs=None,
+            bc_global=None) -> None:
+        """A += -M_g P, Dirichlet rows and columns left untouched; calls A.assemble()."""
+        with self.timer.phase("contact.tangent"):
+            key = id(u)
+            if key not in self._forms:
+                v = test if test is not None else ufl.TestFunction(self.surface.V)
+                du = trial if trial is not None else ufl.TrialFunction(self.surface.V)
+                self._forms[key] = fem.form(self.penalty.gap_stiffness(u, v, du))
+            M = fem.petsc.assemble_matrix(self._forms[key])
+            M.assemble()
+            P = self._matrix(A.getSizes(), A.getOwnershipRange()[0], True)
+            C = M.matMult(P)
+            C.scale(-1.0)
+            if bc_dofs is not None and len(bc_dofs):
+                bc_dofs = np.asarray(bc_dofs)
+                owned = bc_dofs[bc_dofs < self.surface.n_owned * self.surface.gdim]
+                bc_global = self.numbering.ravel()[owned]
+            if bc_global is not None:
+                mask = C.createVecLeft()
+                mask.set(1.0)
+                mask.setValues(np.asarray(bc_global, dtype=PETSc.IntType),
+                               np.zeros(len(bc_global)))
+                mask.assemble()
+                C.diagonalScale(mask, mask)
+                mask.destroy()
+            add_into(A, C)
+            M.destroy()
+            C.destroy()
+        self.counts["tangents"] += 1
