@@ -134,3 +134,21 @@ def create_mesh(comm, cells: np.ndarray, x: np.ndarray, cell_name: str):
                                         1, dim=gdim))
     return dolfinx.mesh.create_mesh(comm, cells, x, domain,
                                     ghost_mode=dolfinx.mesh.GhostMode.shared_facet)
+
+
+def orthonormalize(vectors) -> None:
+    """Modified Gram-Schmidt, in place, on PETSc vectors of one layout: 0.5.2's
+    ``dolfinx.la.orthonormalize`` (VecDot, VecAXPY, VecNormalize on the PETSc vectors).
+    0.9's takes ``dolfinx.la.Vector`` and reduces in C++ (std::transform_reduce dots, x / |x|),
+    which rounds differently from PETSc (up to 1 ulp in about 45 % of the entries of the
+    rigid-body modes) and moves the Krylov count of the default BoomerAMG fieldsplit, which
+    uses the near-nullspace; so on 0.9 the same PETSc operations as 0.5.2's helper are
+    spelled out here (docs/compat.md)."""
+    if not NEW_API:
+        from dolfinx import la
+        la.orthonormalize(vectors)
+        return
+    for i, x in enumerate(vectors):  # pragma: no cover - exercised inside the Debian 13 root
+        for y in vectors[:i]:
+            x.axpy(-x.dot(y), y)
+        x.normalize()

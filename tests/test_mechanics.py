@@ -8,18 +8,15 @@ import numpy as np
 import pytest
 import ufl
 from dolfinx import fem
-from dolfinx import mesh as dmesh
 from mpi4py import MPI
 from petsc4py import PETSc
 
 from parallel_gut.mechanics import boundary_conditions as bc
-from parallel_gut.mesh import centreline
-from parallel_gut import compat
 from parallel_gut import config
 from parallel_gut.mechanics import fibres
-from parallel_gut.mesh import geometry
+from parallel_gut.mesh import OUTER, build as build_domain
 from parallel_gut.mechanics.material import Material
-from parallel_gut.mechanics.problem import Mechanics, MechanicsDivergence, prescribed_smc_potential
+from parallel_gut.mechanics import Mechanics, MechanicsDivergence, prescribed_smc_potential
 
 MU, K1, K2 = 2.5, 5.14, 1.19
 
@@ -43,7 +40,7 @@ def cube(n, comm=MPI.COMM_WORLD):
     """Unit cube as a slab Domain (facet tags: x = 0 / x = 1 as the ends, rest outer)."""
     cfg = config.GeometryConfig(kind="slab", slab=config.SlabGeometry(
         length_cm=1.0, width_cm=1.0, cells_along=n, cells_across=n))
-    return geometry.build(cfg, comm)
+    return build_domain(cfg, comm)
 
 
 def mechanics_config(**changes):
@@ -62,7 +59,6 @@ def mechanics_config(**changes):
 def symmetry_planes(stretch=None):
     """u_x = 0 on x = 0, u_y = 0 on y = 0, u_z = 0 on z = 0 (and u_x = stretch - 1 on x = 1)."""
     def make(W):
-        mesh = W.mesh
         out = []
         for i in range(3):
             Wi = W.sub(0).sub(i)
@@ -89,7 +85,7 @@ def nodal(mech):
 
 def reaction_x_on_right_face(mech) -> float:
     """Sum of the u_x residual entries on x = 1 (partition of unity: the total reaction)."""
-    b = fem.petsc.assemble_vector(fem.form(mech.residual_form))
+    b = fem.petsc.assemble_vector(fem.form(mech.forms.residual))
     b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
     Wx = mech.W.sub(0).sub(0)
     dofs = fem.locate_dofs_geometrical((Wx, Wx.collapse()[0]), lambda x: np.isclose(x[0], 1.0))[0]
@@ -157,7 +153,7 @@ def test_pure_active_shortening_is_stress_free():
     cfg = mechanics_config()
     mech = Mechanics(domain, cfg, fibres=fibres.uniform((1, 0, 0), (0, 1, 0), 35.0),
                      dirichlet=symmetry_planes())
-    n = len(mech.gamma_l.x.array)
+    n = len(mech.activation.gamma_l.x.array)
     g_l, g_c = -0.2, -0.1
     mech.set_activation_strains(np.full(n, g_l), np.full(n, g_c))
     mech.solve()
@@ -174,13 +170,14 @@ def test_activation_law_from_smc_potential():
     cfg = mechanics_config()
     mech = Mechanics(domain, cfg, fibres=fibres.uniform((1, 0, 0), (0, 1, 0), 35.0),
                      dirichlet=symmetry_planes())
-    us = fem.Function(mech.P1)
+    us = fem.Function(mech.activation.P1)
     us.x.array[:] = 0.9
     mech.set_activation(us)
     mech.solve()
     act = cfg.activation
     g_l, g_c = -act.beta_l * (0.9 - act.threshold), -act.beta_c * (0.9 - act.threshold)
-    assert np.allclose(mech.gamma_l.x.array, g_l) and np.allclose(mech.gamma_c.x.array, g_c)
+    state = mech.activation
+    assert np.allclose(state.gamma_l.x.array, g_l) and np.allclose(state.gamma_c.x.array, g_c)
     X, u, _ = nodal(mech)
     g_n = 1.0 / ((1 + g_l) * (1 + g_c)) - 1.0
     assert np.max(np.abs(u - X * np.array([g_l, g_c, g_n]))) < 1e-9
@@ -196,7 +193,7 @@ def _volume_defect(n, element):
     mech = Mechanics(domain, mechanics_config(element=element, linear_solver="fieldsplit"),
                      fibres=fibres.uniform((1, 0, 0), (0, 1, 0), 35.0),
                      dirichlet=symmetry_planes())
-    x = mech.P1.tabulate_dof_coordinates()
+    x = mech.activation.P1.tabulate_dof_coordinates()
     mech.set_activation_strains(np.zeros(len(x)), -0.3 * x[:, 0])
     mech.solve()
     return mech.volume_change()
@@ -217,15 +214,15 @@ def test_incompressibility_improves_under_refinement(element, sizes, rate):
 def slab(n, comm=MPI.COMM_WORLD):
     cfg = config.GeometryConfig(kind="slab", slab=config.SlabGeometry(
         length_cm=4.0, width_cm=1.0, cells_along=8 * n, cells_across=2 * n))
-    return geometry.build(cfg, comm)
+    return build_domain(cfg, comm)
 
 
 def band_activation(mech, cfg):
     """A ring-like contraction band in the middle of the slab."""
     p = config.PrescribedActivation(amplitude=1.0, ramp_time_s=1.0, s_start_cm=1.5,
                                     s_end_cm=2.5, edge_cm=1.0)
-    prescribed_smc_potential(mech.smc_potential, mech.s_nodes, p, 1.0)
-    mech.set_activation(mech.smc_potential.copy())
+    prescribed_smc_potential(mech.activation.smc_potential, mech.activation.s_nodes, p, 1.0)
+    mech.set_activation(mech.activation.smc_potential.copy())
 
 
 @pytest.mark.mpi
@@ -311,25 +308,25 @@ def test_robin_reaction_of_rigid_translation():
     alone: its sum over the test functions is int_Gamma eta dA u0, with the analytic integral
     of the paper's eta over the U-tube's outer surface (contact strips excluded)."""
     cfg = config.load("ep-tube")
-    domain = geometry.build(cfg.geometry, MPI.COMM_WORLD)
+    domain = build_domain(cfg.geometry, MPI.COMM_WORLD)
     mcfg = cfg.mechanics
     mcfg.linear_solver = "direct"
     mech = Mechanics(domain, mcfg)
     u0 = np.array([0.03, -0.02, 0.05])
-    mech.state.x.array[mech._u_map] = np.tile(u0, len(mech._u_map) // 3)
-    b = fem.petsc.assemble_vector(fem.form(mech.residual_form))
+    mech.state.x.array[mech.spaces.u_map] = np.tile(u0, len(mech.spaces.u_map) // 3)
+    b = fem.petsc.assemble_vector(fem.form(mech.forms.residual))
     b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
     n_own = mech.W.dofmap.index_map.size_local
-    owned_u = mech._u_map[mech._u_map < n_own]
+    owned_u = mech.spaces.u_map[mech.spaces.u_map < n_own]
     local = b.array_r[owned_u].reshape(-1, 3).sum(axis=0)
     reaction = np.empty(3)
     mech.comm.Allreduce(local, reaction, op=MPI.SUM)
-    p_rows = mech._p_map[mech._p_map < n_own]
+    p_rows = mech.spaces.p_map[mech.spaces.p_map < n_own]
     assert mech.comm.allreduce(float(np.max(np.abs(b.array_r[p_rows]), initial=0)),
                                op=MPI.MAX) < 1e-12                 # J = 1: no pressure residual
     eta_area = mech.comm.allreduce(fem.assemble_scalar(fem.form(
-        mech.eta * ufl.ds(domain=domain.mesh, subdomain_data=domain.facet_tags,
-                          subdomain_id=geometry.OUTER))), op=MPI.SUM)
+        mech.forms.eta * ufl.ds(domain=domain.mesh, subdomain_data=domain.facet_tags,
+                          subdomain_id=OUTER))), op=MPI.SUM)
     assert np.allclose(reaction, eta_area * u0, rtol=1e-10, atol=0)
 
     # Analytic int_Gamma eta dA on the smooth U-tube (r = R on the outer surface; on the
@@ -349,10 +346,10 @@ def test_robin_reaction_of_rigid_translation():
 
 def _u_residual_sum(mech) -> np.ndarray:
     """Sum over the owned u test functions of the residual, per component (all ranks)."""
-    b = fem.petsc.assemble_vector(fem.form(mech.residual_form))
+    b = fem.petsc.assemble_vector(fem.form(mech.forms.residual))
     b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
     n_own = mech.W.dofmap.index_map.size_local
-    local = b.array_r[mech._u_map[mech._u_map < n_own]].reshape(-1, 3).sum(axis=0)
+    local = b.array_r[mech.spaces.u_map[mech.spaces.u_map < n_own]].reshape(-1, 3).sum(axis=0)
     total = np.empty(3)
     mech.comm.Allreduce(local, total, op=MPI.SUM)
     return total
@@ -365,12 +362,12 @@ def test_adhesion_springs_act_on_the_adhesion_zone_only():
     gcfg = config.GeometryConfig(kind="slab", slab=config.SlabGeometry(
         length_cm=4.0, width_cm=1.0, cells_along=8, cells_across=2),
         zones=[config.Zone(kind="adhesion", s_start_cm=1.0, s_end_cm=2.0)])
-    domain = geometry.build(gcfg, MPI.COMM_WORLD)
+    domain = build_domain(gcfg, MPI.COMM_WORLD)
     cfg = mechanics_config()
     mech = Mechanics(domain, cfg)
     assert np.allclose(sorted(set(mech.material.mu.x.array)), [2.5, 3.1])  # Table 4 zone
     u0 = np.array([0.02, 0.01, -0.03])
-    mech.state.x.array[mech._u_map] = np.tile(u0, len(mech._u_map) // 3)
+    mech.state.x.array[mech.spaces.u_map] = np.tile(u0, len(mech.spaces.u_map) // 3)
     reaction = _u_residual_sum(mech)
     assert np.allclose(reaction, cfg.robin.eta_adhesion_kPa_cm * 4.0 * u0, rtol=1e-12, atol=0)
 
@@ -381,13 +378,13 @@ def test_lumen_pressure_resultant():
     lumen surface equals p0 times the area vectors of the two end openings, -2 pi r_in^2 y
     (the faceted openings, ~16-gons of radius 0.7 cm, are 2.3 % smaller than the circles)."""
     cfg = config.load("ep-tube")
-    domain = geometry.build(cfg.geometry, MPI.COMM_WORLD)
+    domain = build_domain(cfg.geometry, MPI.COMM_WORLD)
     mcfg = cfg.mechanics
     mcfg.robin.enabled = False
     mcfg.linear_solver = "direct"
     mcfg.lumen_pressure_kPa = 1.5
     mech = Mechanics(domain, mcfg)
-    mech._apply_fraction(1.0)
+    mech.activation.apply(1.0)
     r_in = cfg.geometry.tube.outer_radius_cm - cfg.geometry.tube.wall_thickness_cm
     expected = 1.5 * 2 * np.pi * r_in**2 * np.array([0.0, -1.0, 0.0])
     reaction = _u_residual_sum(mech)

@@ -1,5 +1,5 @@
 """Mechanics solvers: mesh robustness of the fieldsplit preconditioner, 1 vs 2 ranks, and
-the contact hooks (with a stand-in contact object)."""
+the contact wiring (a stand-in contact model, and SelfContact on the U-tube)."""
 from __future__ import annotations
 
 import numpy as np
@@ -9,22 +9,23 @@ from mpi4py import MPI
 
 from parallel_gut.mechanics import boundary_conditions as bc
 from parallel_gut import config
-from parallel_gut.mesh import geometry
-from parallel_gut.mechanics.problem import Mechanics, prescribed_smc_potential
+from parallel_gut.mesh import build as build_domain
+from parallel_gut.mesh.tags import CONTACT_1, CONTACT_2, OUTER
+from parallel_gut.mechanics import Mechanics, prescribed_smc_potential
 from parallel_gut.io.probes import PointProbes
 
 
 def slab(n, comm=MPI.COMM_WORLD):
     cfg = config.GeometryConfig(kind="slab", slab=config.SlabGeometry(
         length_cm=4.0, width_cm=1.0, cells_along=8 * n, cells_across=2 * n))
-    return geometry.build(cfg, comm)
+    return build_domain(cfg, comm)
 
 
 def activate(mech, amplitude=1.0, band=(1.5, 2.5), edge=1.0):
     p = config.PrescribedActivation(amplitude=amplitude, ramp_time_s=1.0, s_start_cm=band[0],
                                     s_end_cm=band[1], edge_cm=edge)
-    prescribed_smc_potential(mech.smc_potential, mech.s_nodes, p, 1.0)
-    mech.set_activation(mech.smc_potential.copy())
+    prescribed_smc_potential(mech.activation.smc_potential, mech.activation.s_nodes, p, 1.0)
+    mech.set_activation(mech.activation.smc_potential.copy())
 
 
 def test_fieldsplit_iterations_grow_at_most_1_3x_under_refinement():
@@ -45,7 +46,7 @@ def test_fieldsplit_iterations_grow_at_most_1_3x_under_refinement():
 
 def _u_tube_probe_values(comm):
     cfg = config.load("ep-tube")
-    domain = geometry.build(cfg.geometry, comm)
+    domain = build_domain(cfg.geometry, comm)
     mech = Mechanics(domain, cfg.mechanics)
     activate(mech, amplitude=0.6, band=(3.0, 7.0), edge=1.0)
     report = mech.solve()
@@ -85,34 +86,57 @@ def petsc_tight():
 
 
 class SpringContact:
-    """A stand-in for parallel_gut.contact: springs of stiffness k on the outer surface (the
-    same term as a constant-eta Robin condition), an update counter, and an Uzawa loop that
-    asks for ``outer`` more solves."""
+    """A stand-in contact model (parallel_gut.contact.protocol.ContactModel): springs of
+    stiffness k on the outer surface (the same term as a constant-eta Robin condition), a
+    search counter, and multipliers that ask for ``outer`` Uzawa updates."""
 
     def __init__(self, domain, k, outer):
         self.ds = ufl.Measure("ds", domain=domain.mesh, subdomain_data=domain.facet_tags)
+        self.cfg = config.ContactConfig(augmented_lagrangian=True, al_max_iterations=5,
+                                        partner_tangent=False, update="step")
+        self.al_tolerance = 0.5
         self.k, self.outer, self.updates, self.al_updates = k, outer, 0, 0
         self.last_max = None
-        self.max_outer_iterations = 5
 
     def residual(self, u, v):
         F = ufl.Identity(3) + ufl.grad(u)
-        return bc.spring_residual(self.k, F, u, v, self.ds(geometry.OUTER))
+        return bc.spring_residual(self.k, F, u, v, self.ds(OUTER))
 
     def update(self, displacement):
         self.updates += 1
         self.last_max = float(np.max(np.abs(displacement.x.array), initial=0.0))
 
-    def augmented_lagrangian_update(self, displacement):
+    def refresh_partners(self, displacement):
+        raise AssertionError("no partner tangent asked for")
+
+    def add_partner_tangent(self, A, u, test=None, trial=None, bc_global=None):
+        raise AssertionError("no partner tangent asked for")
+
+    def multiplier_change(self):
+        return 1.0 if self.al_updates < self.outer else 0.0
+
+    def update_multipliers(self):
         self.al_updates += 1
-        return self.al_updates <= self.outer
+
+    def stats(self):
+        return {"updates": self.updates}
+
+    def checkpoint_arrays(self):
+        return {"spring_updates": np.array([self.al_updates], dtype=float)}
+
+    def restore_arrays(self, arrays):
+        self.al_updates = int(arrays["spring_updates"][0])
 
 
 @pytest.mark.mpi
 def test_contact_hooks():
     """The contact residual enters the problem (same answer as the equivalent Robin springs),
-    update() sees the current displacement before every solve, the Uzawa loop runs as long
-    as augmented_lagrangian_update asks for it."""
+    the search sees the current displacement before every solve (and once after each, for
+    the pairing test), the Uzawa loop runs as long as the multipliers ask for it, and the
+    model's own state goes into the checkpoint."""
+    from parallel_gut.contact.protocol import ContactModel
+    from parallel_gut.mechanics import MixedSpaces
+
     k = 0.2
     cfg = config.MechanicsConfig()
     cfg.robin.eta_max_kPa_cm = cfg.robin.eta_min_kPa_cm = k
@@ -123,20 +147,29 @@ def test_contact_hooks():
 
     cfg2 = config.MechanicsConfig()
     cfg2.robin.enabled = False
-    made = []
-
-    def factory(V):                    # the contact is built on the collapsed u space
-        made.append(V)
-        return SpringContact(domain, k, outer=2)
-    mech = Mechanics(domain, cfg2, contact=factory)
-    contact = mech.contact
-    assert made == [mech.V] and isinstance(contact, SpringContact)
+    spaces = MixedSpaces(domain.mesh, cfg2.element)
+    contact = SpringContact(domain, k, outer=2)
+    assert isinstance(contact, ContactModel)
+    mech = Mechanics(domain, cfg2, spaces=spaces, contact=contact)
     activate(mech)
     report = mech.solve()
     assert np.max(np.abs(mech.displacement.x.array - robin.displacement.x.array)) < 1e-8
-    assert report.outer_iterations == 2 and contact.al_updates == 3
-    assert contact.updates == 3                      # before the first and the two extra solves
+    assert report.outer_iterations == 2 and contact.al_updates == 2
+    assert report.pairing_rounds == 3 and contact.updates == 6
     assert contact.last_max == pytest.approx(float(np.max(np.abs(mech.displacement.x.array))))
+    arrays, meta = mech.checkpoint()
+    assert sorted(arrays) == ["gamma_c", "gamma_l", "spring_updates", "state"]
+    assert sorted(meta) == ["lumen_pressure_kPa", "totals"]
+    contact.al_updates = 0
+    mech.restore(arrays, meta)
+    assert contact.al_updates == 2 and mech.stats()["steps"] == 1
+
+
+def _self_contact(domain, cfg, spaces):
+    from parallel_gut.contact import SelfContact
+    return SelfContact(domain.mesh, domain.facet_tags, (CONTACT_1, CONTACT_2),
+                       spaces.displacement_space, cfg.contact, stiffness_kPa=5.0,
+                       jacobian_numbering=spaces.displacement_jacobian_numbering())
 
 
 def test_contact_with_partner_tangent_keeps_newton_quadratic():
@@ -146,14 +179,15 @@ def test_contact_with_partner_tangent_keeps_newton_quadratic():
     wired into the Jacobian every Newton solve converges quadratically (measured: 27 Newton
     iterations in 12 pairing rounds; without the partner tangent 220 in 60 rounds, a cap of
     60 given for the measurement, without settling)."""
-    from parallel_gut.contact.self_contact import SelfContact
+    from parallel_gut.mechanics import MixedSpaces
 
     cfg = config.load("mechanics-activation", ["mechanics.prescribed.amplitude=0.0",
                                                "mechanics.lumen_pressure_kPa=2.5"])
     assert cfg.contact.partner_tangent
-    domain = geometry.build(cfg.geometry, MPI.COMM_WORLD)
-    mech = Mechanics(domain, cfg.mechanics, contact=lambda V: SelfContact(
-        domain.mesh, domain.facet_tags, V_positions=V, cfg=cfg.contact, stiffness_kPa=5.0))
+    domain = build_domain(cfg.geometry, MPI.COMM_WORLD)
+    spaces = MixedSpaces(domain.mesh, cfg.mechanics.element)
+    mech = Mechanics(domain, cfg.mechanics, spaces=spaces,
+                     contact=_self_contact(domain, cfg, spaces))
     solves = []
     plain_solve = mech.problem.solve
 
@@ -180,13 +214,14 @@ def test_contact_with_partner_tangent_keeps_newton_quadratic():
 def _inflated_into_contact(comm):
     """The U-tube of the test above, inflated into self-contact, on ``comm``: probe
     displacements, max |u|, the contact forces on the two strips and the smallest gap."""
-    from parallel_gut.contact.self_contact import SelfContact
+    from parallel_gut.mechanics import MixedSpaces
 
     cfg = config.load("mechanics-activation", ["mechanics.prescribed.amplitude=0.0",
                                                "mechanics.lumen_pressure_kPa=2.5"])
-    domain = geometry.build(cfg.geometry, comm)
-    mech = Mechanics(domain, cfg.mechanics, contact=lambda V: SelfContact(
-        domain.mesh, domain.facet_tags, V_positions=V, cfg=cfg.contact, stiffness_kPa=5.0))
+    domain = build_domain(cfg.geometry, comm)
+    spaces = MixedSpaces(domain.mesh, cfg.mechanics.element)
+    mech = Mechanics(domain, cfg.mechanics, spaces=spaces,
+                     contact=_self_contact(domain, cfg, spaces))
     mech.set_prescribed_activation(0.0)
     mech.solve()
     mech.update_outputs()

@@ -14,14 +14,13 @@ listed as such, not extrapolated.
 """
 from __future__ import annotations
 
-import time
-
 import numpy as np
-from mpi4py import MPI
 
 from parallel_gut import config
-from parallel_gut.mesh import geometry
-from parallel_gut.mechanics.problem import Mechanics
+from parallel_gut.mesh import build as build_domain
+from parallel_gut.mechanics import Mechanics
+from parallel_gut.mechanics.spaces import DISPLACEMENT_DEGREE
+from parallel_gut.timing import Timer
 from parallel_gut.bench.common import prepare, pyplot, save
 
 NAME = "mechanics-solvers"
@@ -34,14 +33,13 @@ DIRECT_MAX_DOFS = 200_000
 def _one(domain, cfg, element: str, solver: str) -> dict:
     mcfg = cfg.mechanics
     mcfg.element, mcfg.linear_solver = element, solver
-    t0 = time.perf_counter()
-    mech = Mechanics(domain, mcfg)
-    setup = time.perf_counter() - t0
+    timer = Timer(domain.comm)
+    with timer.phase("setup"):
+        mech = Mechanics(domain, mcfg, timer=timer)
     mech.set_prescribed_activation(mcfg.prescribed.ramp_time_s)
-    t0 = time.perf_counter()
-    report = mech.solve()
-    wall = time.perf_counter() - t0
-    wall = domain.comm.allreduce(wall, op=MPI.MAX)
+    report = mech.solve()                          # timed as "mechanics.solve"
+    times = timer.report()
+    wall, setup = times["mechanics.solve"]["wall_s"], times["setup"]["wall_s"]
     return {"element": element, "solver": solver, "dofs": mech.dofs(),
             "newton_its": report.newton_its, "krylov_its": report.krylov_its,
             "krylov_its_per_newton": report.krylov_its_per_newton, "cutbacks": report.cutbacks,
@@ -56,7 +54,7 @@ def run(out_dir, comm, quick: bool = False) -> dict:
         for h in hs:
             cfg = config.load("mechanics-activation", [f"geometry.tube.mesh_size_cm={h}",
                                                        f"geometry.tube.contact_mesh_size_cm={h}"])
-            domain = geometry.build(cfg.geometry, comm)
+            domain = build_domain(cfg.geometry, comm)
             dofs = _dofs(domain.mesh, element)
             for solver in SOLVERS:
                 if solver == "direct" and dofs > DIRECT_MAX_DOFS:
@@ -80,8 +78,8 @@ def run(out_dir, comm, quick: bool = False) -> dict:
 def _dofs(mesh, element: str) -> int:
     """Global size of the mixed space without building it."""
     from parallel_gut import compat
-    degree = 2 if element == "P2-P1" else 1
-    n_u = compat.function_space(mesh, "Lagrange", degree).dofmap.index_map.size_global
+    n_u = compat.function_space(mesh, "Lagrange", DISPLACEMENT_DEGREE[element]
+                                ).dofmap.index_map.size_global
     return 3 * n_u + mesh.topology.index_map(0).size_global
 
 

@@ -105,10 +105,10 @@ def zone_indicator(mesh, cell_tags, zone_id: int) -> fem.Function:
 
 # --------------------------------------------------------------------------------------------
 # Residual terms
-def spring_residual(stiffness, F, u, v, ds, u_ref=None):
-    """+ int stiffness (F^-T (u - u_ref)) . v dA: the Robin/adhesion springs in the residual."""
-    gap = u if u_ref is None else u - u_ref
-    return stiffness * ufl.dot(ufl.inv(F).T * gap, v) * ds
+def spring_residual(stiffness, F, u, v, ds):
+    """+ int stiffness (F^-T u) . v dA: the Robin/adhesion springs (u_ref = 0) in the
+    residual."""
+    return stiffness * ufl.dot(ufl.inv(F).T * u, v) * ds
 
 
 def follower_pressure_residual(pressure, F, v, ds, mesh):

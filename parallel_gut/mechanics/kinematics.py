@@ -29,20 +29,6 @@ def volume_ratio(F):
     return ufl.det(F)
 
 
-def right_cauchy_green(F):
-    """C = F^T F."""
-    return F.T * F
-
-
-def active_deformation_gradient(frame, gammas):
-    """F_a = I + sum_j gamma_j a_j (x) a_j for orthonormal ``frame`` = (a_1, ...) and the
-    matching active strains ``gammas`` = (gamma_1, ...) (missing directions: gamma = 0)."""
-    Fa = ufl.Identity(len(frame[0]))
-    for a, g in zip(frame, gammas):
-        Fa = Fa + g * ufl.outer(a, a)
-    return Fa
-
-
 def inverse_active_deformation_gradient(frame, gammas):
     """F_a^-1 = I + sum_j (1/(1 + gamma_j) - 1) a_j (x) a_j (``frame`` orthonormal)."""
     Fa_inv = ufl.Identity(len(frame[0]))

@@ -40,7 +40,7 @@ class Material:
     def __init__(self, mesh, cell_tags, table: MaterialTable | ZoneMaterial):
         """``table``: a MaterialTable (zones from ``cell_tags``, ZONE_ID numbering) or one
         ZoneMaterial for the whole mesh (``cell_tags`` ignored)."""
-        from parallel_gut.mesh.geometry import ZONE_ID
+        from parallel_gut.mesh.tags import ZONE_ID
         Q0 = compat.function_space(mesh, "DG", 0)
         self.fields = {}
         for key, name in PARAMETERS:

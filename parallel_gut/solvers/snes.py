@@ -4,7 +4,8 @@ The residual F(w) and its Jacobian (``ufl.derivative`` unless given) are assembl
 PETSc objects; Dirichlet rows follow the usual lifting convention (b = x - g on BC rows, so
 the update drives the BC dofs to g). Every solver choice is a PETSc option under the
 problem's prefix (``-mech_snes_type``, ``-mech_ksp_type``, ``-mech_pc_type``, ...); the code
-only supplies defaults that the user's options override.
+only supplies defaults that the user's options override
+(:func:`parallel_gut.solvers.options.set_defaults`).
 
 Hooks let other parts of the model take part without reaching into SNES:
 ``before_iteration(state)`` runs before each Newton iteration (e.g. a contact search with
@@ -22,28 +23,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
 import ufl
 from dolfinx import fem
 from petsc4py import PETSc
 
 from parallel_gut import compat
-
-
-# Options that were put in the database as defaults (not by the user): a later problem with
-# the same prefix may replace them with its own defaults (e.g. a direct solver after a
-# fieldsplit one in the same process), while the user's options always win.
-_DEFAULTED: dict[str, str] = {}
-
-
-def set_default_options(prefix: str, defaults: dict) -> None:
-    """Put ``defaults`` into the options database unless the user gave them."""
-    opts = PETSc.Options()
-    for key, value in defaults.items():
-        name = prefix + key
-        if not opts.hasName(name) or opts.getString(name) == _DEFAULTED.get(name):
-            opts[name] = value
-            _DEFAULTED[name] = opts.getString(name)
+from parallel_gut.solvers.options import set_defaults
 
 
 @dataclass
@@ -59,8 +44,11 @@ class SolveResult:
         return self.krylov_its / max(self.newton_its, 1)
 
 
-class NonlinearProblem:
-    """Newton (SNES) for F(state; test) = 0 with Dirichlet ``bcs``."""
+class SNESProblem:
+    """Newton (SNES) for F(state; test) = 0 with Dirichlet ``bcs``.
+
+    Named apart from dolfinx's ``NonlinearProblem`` (a residual/Jacobian pair for dolfinx's
+    own ``NewtonSolver``), whose API this class does not share."""
 
     def __init__(self, residual, state: fem.Function, bcs=(), jacobian=None, prefix="mech_",
                  defaults: dict | None = None, before_iteration=None, configure_pc=None,
@@ -88,10 +76,9 @@ class NonlinearProblem:
         self._configure_pc = configure_pc
         self._nnz = None
         self._after_jacobian_assembly = after_jacobian_assembly
-        set_default_options(prefix, {"snes_type": "newtonls", "snes_linesearch_type": "bt",
-                                     "snes_rtol": 1e-9, "snes_atol": 1e-10, "snes_max_it": 30,
-                                     "ksp_type": "preonly", "pc_type": "lu",
-                                     **(defaults or {})})
+        set_defaults(prefix, {"snes_type": "newtonls", "snes_linesearch_type": "bt",
+                              "snes_rtol": 1e-9, "snes_atol": 1e-10, "snes_max_it": 30,
+                              "ksp_type": "preonly", "pc_type": "lu", **(defaults or {})})
         self.snes = snes = PETSc.SNES().create(state.function_space.mesh.comm)
         snes.setOptionsPrefix(prefix)
         snes.setFunction(self._residual, self.b)

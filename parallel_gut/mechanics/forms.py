@@ -1,0 +1,153 @@
+r"""The residual of the wall's mechanics, one function per term, and the preconditioner's
+pressure mass form.
+
+For the state w = (u, p) and all (v, q):
+
+    R = d/dw [int Psi(F_e) dX - int p (J - 1) dX][v, q]     elastic energy, incompressibility
+        - int zeta grad p . grad q dX                        Brezzi-Pitkaranta (P1-P1)
+        + int_Gamma eta F^-T u . v dA                         mesentery (Robin) springs
+        + int_adh eta_a F^-T u . v dA                         adhesion springs
+        + int_lumen p_0 J F^-T N . v dA                       lumen follower pressure
+        [+ contact.residual(u, v)]                            self-contact
+
+The q-equation is the paper's times -1, which makes the Jacobian symmetric,
+[[A, -B^T], [-B, -zeta L]]. The terms are added in this order (the order fixes the
+generated code, and so the round-off).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import ufl
+from mpi4py import MPI
+
+from parallel_gut.config import MechanicsConfig
+from parallel_gut.mechanics import boundary_conditions as bc
+from parallel_gut.mechanics import kinematics as kin
+from parallel_gut.mesh.tags import CONTACT_1, CONTACT_2, LUMEN, OUTER, ZONE_ID
+
+
+@dataclass
+class MechanicsForms:
+    """The UFL forms of :func:`build` and the fields they were built from."""
+    residual: ufl.Form
+    jacobian: ufl.Form
+    pressure_mass: ufl.Form     # preconditioning matrix only: -M_p / (2 mu) on (p, p)
+    u: object                   # UFL displacement (a split part of the state) and test
+    v: object
+    F: object                   # deformation gradient and J = det F
+    J: object
+    zeta: object                # Brezzi-Pitkaranta coefficient (0.0 for P2-P1)
+    eta: object                 # mesentery stiffness (P1 Function) or None
+    adhesion: object            # DG0 indicator of the adhesion zone
+    dx: ufl.Measure
+    ds: ufl.Measure
+
+
+def measures(mesh, facet_tags, cfg: MechanicsConfig) -> tuple[ufl.Measure, ufl.Measure]:
+    """dx and ds (with the facet tags) at the configured quadrature degree."""
+    qdeg = cfg.quadrature_degree or (4 if cfg.element == "P2-P1" else 2)
+    metadata = {"quadrature_degree": qdeg}
+    return (ufl.Measure("dx", domain=mesh, metadata=metadata),
+            ufl.Measure("ds", domain=mesh, subdomain_data=facet_tags, metadata=metadata))
+
+
+def active_strain(gamma_l, gamma_c, frame, isochoric: bool):
+    """(F_a^-1, J_a) for the nodal strains: gamma_n = 1 / ((1 + gamma_l)(1 + gamma_c)) - 1
+    (det F_a = 1) when ``isochoric``, else gamma_n = 0."""
+    if isochoric:
+        gammas = (gamma_l, gamma_c, 1.0 / ((1.0 + gamma_l) * (1.0 + gamma_c)) - 1.0)
+        Ja = 1.0
+    else:
+        gammas = (gamma_l, gamma_c, 0.0)
+        Ja = kin.active_volume_ratio(gammas)
+    return kin.inverse_active_deformation_gradient(frame, gammas), Ja
+
+
+def elastic_residual(psi, p, J, state, test, dx):
+    """The derivative of int Psi - p (J - 1) dX in the direction ``test``."""
+    energy = psi * dx - p * (J - 1.0) * dx
+    return ufl.derivative(energy, state, test)
+
+
+def stabilisation_coefficient(cfg: MechanicsConfig, mesh, mu):
+    """zeta = zeta_factor h^2 / mu for P1-P1 (perturbs J - 1 by O(h^2)), 0 for P2-P1."""
+    if cfg.element == "P1-P1":
+        return cfg.zeta_factor * ufl.CellDiameter(mesh)**2 / mu
+    return 0.0
+
+
+def stabilisation_residual(zeta, p, q, dx):
+    """- int zeta grad p . grad q dX (Brezzi-Pitkaranta)."""
+    return -(zeta * ufl.inner(ufl.grad(p), ufl.grad(q)) * dx)
+
+
+def robin_residual(eta, F, u, v, ds, on_contact_surfaces: bool):
+    """Mesentery springs on the outer surface (and the contact strips if asked)."""
+    tags = (OUTER, CONTACT_1, CONTACT_2) if on_contact_surfaces else (OUTER,)
+    return bc.spring_residual(eta, F, u, v, ds(tags))
+
+
+def adhesion_residual(eta_adhesion: float, indicator, F, u, v, ds):
+    """Adhesion springs on the outer wall (contact strips included) of the adhesion zone."""
+    return bc.spring_residual(eta_adhesion * indicator, F, u, v,
+                              ds((OUTER, CONTACT_1, CONTACT_2)))
+
+
+def lumen_pressure_residual(pressure, F, v, ds, mesh):
+    """Follower pressure p_0 on the deformed lumen (p_0 > 0 inflates)."""
+    return bc.follower_pressure_residual(pressure, F, v, ds(LUMEN), mesh)
+
+
+def contact_residual(contact, u, v):
+    """The contact model's term (its own measure and nodal fields)."""
+    return contact.residual(u, v)
+
+
+def pressure_mass(mu, dp, q, dx):
+    """-M_p / (2 mu): with -zeta L, the (p, p) block of the preconditioning matrix, spectrally
+    equivalent to the Schur complement independently of h."""
+    return -1.0 / (2.0 * mu) * dp * q * dx
+
+
+def _has_cells(indicator, mesh) -> bool:
+    n_owned = mesh.topology.index_map(mesh.topology.dim).size_local
+    return mesh.comm.allreduce(int(np.count_nonzero(indicator.x.array[:n_owned])),
+                               op=MPI.SUM) > 0
+
+
+def build(domain, cfg: MechanicsConfig, state, activation, fibres, material,
+          contact=None) -> MechanicsForms:
+    """The residual and Jacobian on the mixed ``state`` for the strains and lumen pressure of
+    ``activation`` (:class:`~parallel_gut.mechanics.activation.ActivationState`)."""
+    mesh = domain.mesh
+    dx, ds = measures(mesh, domain.facet_tags, cfg)
+    W = state.function_space
+    dw, test = ufl.TrialFunction(W), ufl.TestFunction(W)
+    u, p = ufl.split(state)
+    v, q = ufl.split(test)
+    F = kin.deformation_gradient(u)
+    J = kin.volume_ratio(F)
+    Fa_inv, Ja = active_strain(activation.gamma_l, activation.gamma_c, fibres.frame,
+                               cfg.activation.isochoric)
+    psi = material.strain_energy(F, Fa_inv, Ja, fibres)
+
+    R = elastic_residual(psi, p, J, state, test, dx)
+    zeta = stabilisation_coefficient(cfg, mesh, material.mu)
+    if cfg.element == "P1-P1":
+        R = R + stabilisation_residual(zeta, p, q, dx)
+    rb = cfg.robin
+    eta = bc.mesentery_stiffness(domain, rb) if rb.enabled else None
+    if eta is not None:
+        R = R + robin_residual(eta, F, u, v, ds, rb.on_contact_surfaces)
+    adhesion = bc.zone_indicator(mesh, domain.cell_tags, ZONE_ID["adhesion"])
+    if _has_cells(adhesion, mesh) and rb.eta_adhesion_kPa_cm > 0:
+        R = R + adhesion_residual(rb.eta_adhesion_kPa_cm, adhesion, F, u, v, ds)
+    R = R + lumen_pressure_residual(activation.lumen_pressure, F, v, ds, mesh)
+    if contact is not None:
+        R = R + contact_residual(contact, u, v)
+    return MechanicsForms(
+        residual=R, jacobian=ufl.derivative(R, state, dw),
+        pressure_mass=pressure_mass(material.mu, ufl.split(dw)[1], q, dx),
+        u=u, v=v, F=F, J=J, zeta=zeta, eta=eta, adhesion=adhesion, dx=dx, ds=ds)
