@@ -3,11 +3,10 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from parallel_gut.post import analysis
 from parallel_gut import config
-from parallel_gut.mesh import geometry
+from parallel_gut import mesh
 from parallel_gut.verification import ep as verification
-from parallel_gut.ep.model import Electrophysiology, make_integrator
+from parallel_gut.ep import Electrophysiology, make_integrator
 from parallel_gut.io.probes import PointProbes
 
 
@@ -36,7 +35,7 @@ def _cable_run(comm, scheme, end=6.0):
     cfg = config.load("ep-cable", [f"ep.scheme={'strang' if scheme == 'strang' else 'ts'}",
                                    "ep.adaptive=false", "ep.dt_s=0.05",
                                    "geometry.slab.cells_along=40"])
-    domain = geometry.build(cfg.geometry, comm)
+    domain = mesh.build(cfg.geometry, comm)
     ep = Electrophysiology(domain, cfg.ep)
     integrator = make_integrator(ep)
     integrator.advance(end)
@@ -70,7 +69,7 @@ def test_slow_wave_frequency_falls_along_the_tube(tmp_path):
                                   "geometry.tube.contact_mesh_size_cm=0.5",
                                   "time.end_time_s=70", "output.lumen_probes=6",
                                   "output.fields=false"])
-    summary = simulation.run(cfg, tmp_path / "tube", MPI.COMM_SELF)
+    summary = simulation.run_scene(cfg, tmp_path / "tube", MPI.COMM_SELF)
     probes = summary["results"]["probes"]
     s = np.array([p["s_cm"] for p in probes])
     period = np.array([p["period_s"] for p in probes])
@@ -90,7 +89,7 @@ def test_low_diffusivity_zone_delays_activation():
                                        "ep.adaptive=false", "ep.scheme=strang"])
         cfg.geometry.zones = zones
         cfg.ep.diffusivity_factor["strangulation"] = factor
-        domain = geometry.build(cfg.geometry, MPI.COMM_SELF)
+        domain = mesh.build(cfg.geometry, MPI.COMM_SELF)
         ep = Electrophysiology(domain, cfg.ep)
         integ = make_integrator(ep)
         integ.advance(12.0)

@@ -6,8 +6,7 @@ import ufl
 from dolfinx import fem
 from mpi4py import MPI
 
-from parallel_gut.mesh import centreline
-from parallel_gut.mesh import geometry
+from parallel_gut.mesh import build, centreline, tags
 from parallel_gut.config import GeometryConfig, TubeGeometry, Zone
 
 TUBE = TubeGeometry(mesh_size_cm=0.4, contact_mesh_size_cm=0.3)
@@ -34,7 +33,7 @@ def exact_measures(t: TubeGeometry, line):
 def test_u_tube_tags_areas_and_volumes():
     comm = MPI.COMM_WORLD
     cfg = GeometryConfig(tube=TUBE, zones=ZONES)
-    domain = geometry.build(cfg, comm, use_cache=False)  # the gmsh path, on every size
+    domain = build(cfg, comm, use_cache=False)  # the gmsh path, on every size
     mesh = domain.mesh
     areas, volumes = exact_measures(TUBE, domain.centreline)
     ds = ufl.Measure("ds", domain=mesh, subdomain_data=domain.facet_tags)
@@ -42,16 +41,16 @@ def test_u_tube_tags_areas_and_volumes():
     one = fem.Constant(mesh, 1.0)
     # Faceting: a chord polygon with edge h on a circle of radius R loses ~ h^2/(12 R^2)
     # of the area; allow 2 % (the coarse mesh has h/R ~ 0.4).
-    for tag, name in geometry.FACET_NAMES.items():
+    for tag, name in tags.FACET_NAMES.items():
         area = comm.allreduce(fem.assemble_scalar(fem.form(one * ds(tag))), op=MPI.SUM)
         assert area == pytest.approx(areas[name], rel=0.02), name
-    for kind, zone in geometry.ZONE_ID.items():
+    for kind, zone in tags.ZONE_ID.items():
         vol = comm.allreduce(fem.assemble_scalar(fem.form(one * dx(zone))), op=MPI.SUM)
         assert vol == pytest.approx(volumes[kind], rel=0.02), kind
     # Contact surfaces face each other: their normals point at the other limb.
     n = ufl.FacetNormal(mesh)
     ex = ufl.as_vector([1.0, 0.0, 0.0])
-    for tag, sign in ((geometry.CONTACT_1, 1.0), (geometry.CONTACT_2, -1.0)):
+    for tag, sign in ((tags.CONTACT_1, 1.0), (tags.CONTACT_2, -1.0)):
         flux = comm.allreduce(fem.assemble_scalar(fem.form(ufl.dot(n, ex) * ds(tag))), op=MPI.SUM)
         assert sign * flux > 0.8 * areas["contact_1"] * np.sin(np.deg2rad(60)) / np.deg2rad(60)
 

@@ -1,6 +1,6 @@
 """``bench ep-convergence``: spatial L2 rate of P1 and temporal rates of each scheme.
 
-Spatial: the manufactured solution of :mod:`parallel_gut.verification` on n^3 slabs (error
+Spatial: the manufactured solution of :mod:`parallel_gut.verification.ep` on n^3 slabs (error
 is purely spatial, see there). Temporal: real EP dynamics on a small slab against a fine
 Crank-Nicolson reference on the same mesh.
 """

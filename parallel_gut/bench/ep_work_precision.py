@@ -18,9 +18,8 @@ from __future__ import annotations
 import numpy as np
 from mpi4py import MPI
 
-from parallel_gut import config
-from parallel_gut.mesh import geometry
-from parallel_gut.ep.model import Electrophysiology
+from parallel_gut import config, mesh
+from parallel_gut.ep import Electrophysiology
 from parallel_gut.verification.ep import integrate
 from parallel_gut.bench.common import prepare, pyplot, save
 
@@ -68,7 +67,7 @@ def run(out_dir, comm, quick: bool = False) -> dict:
     runs, costs = [], {}
     for n_along in meshes:
         cfg = config.load("ep-cable", [f"geometry.slab.cells_along={n_along}"])
-        domain = geometry.build(cfg.geometry, comm)
+        domain = mesh.build(cfg.geometry, comm)
         h = cfg.geometry.slab.length_cm / n_along
 
         def fresh():

@@ -1,1 +1,13 @@
-"""ep"""
+"""Electrophysiology: the two-layer slow-wave model and its time integrators.
+
+* :mod:`~parallel_gut.ep.model` -- :class:`Electrophysiology`: state, nodal parameters, M, K,
+  the nodal reaction and its Jacobian;
+* :mod:`~parallel_gut.ep.integrators` -- :func:`make_integrator`: Strang splitting or a PETSc
+  TS on the same semi-discrete system;
+* :mod:`~parallel_gut.ep.activation_times` -- :class:`ActivationRecorder`: threshold crossings.
+"""
+from parallel_gut.ep.activation_times import ActivationRecorder
+from parallel_gut.ep.integrators import make_integrator
+from parallel_gut.ep.model import FIELDS, Electrophysiology
+
+__all__ = ["ActivationRecorder", "Electrophysiology", "FIELDS", "make_integrator"]

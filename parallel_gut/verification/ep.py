@@ -14,53 +14,33 @@ import numpy as np
 import ufl
 from dolfinx import fem
 from mpi4py import MPI
-from petsc4py import PETSc
 
-from parallel_gut.mesh import geometry
+from parallel_gut import mesh
 from parallel_gut.config import EPConfig, GeometryConfig, SlabGeometry, StimulusConfig
-from parallel_gut.ep.model import Electrophysiology, make_integrator
+from parallel_gut.ep import Electrophysiology, make_integrator
+from parallel_gut.solvers.options import temporary
 
 
 def slab_domain(comm, length: float, width: float, n_along: int, n_across: int):
     cfg = GeometryConfig(kind="slab", slab=SlabGeometry(length_cm=length, width_cm=width,
                                                         cells_along=n_along,
                                                         cells_across=n_across))
-    return geometry.build(cfg, comm)
-
-
-def _with_options(options: dict):
-    """Set PETSc options; returns the previous values so they can be restored."""
-    opts = PETSc.Options()
-    previous = {k: (opts.getString(k) if opts.hasName(k) else None) for k in options}
-    for k, v in options.items():
-        opts[k] = v
-    return previous
-
-
-def _restore(previous: dict) -> None:
-    opts = PETSc.Options()
-    for k, v in previous.items():
-        if v is None:
-            opts.delValue(k)
-        else:
-            opts[k] = v
+    return mesh.build(cfg, comm)
 
 
 def integrate(ep: Electrophysiology, scheme: str, dt: float, t_end: float, adaptive=False,
               rtol=1e-3, options: dict | None = None):
-    """Integrate ``ep`` from its current state with one scheme ('strang' or a TS type)."""
+    """Integrate ``ep`` from its current state with one scheme ('strang' or a TS type);
+    the PETSc ``options`` (full names) hold for this integration only."""
     ep.cfg.dt_s, ep.cfg.adaptive, ep.cfg.rtol, ep.cfg.atol = dt, adaptive, rtol, rtol
     ep.cfg.scheme = "strang" if scheme == "strang" else "ts"
     opts = {"ep_ts_type": scheme} if scheme != "strang" else {}
     opts["ep_ts_adapt_type"] = "basic" if adaptive else "none"
     opts["ep_ts_rtol"], opts["ep_ts_atol"] = rtol, rtol
     opts.update(options or {})
-    previous = _with_options(opts)
-    try:
+    with temporary(opts):
         integrator = make_integrator(ep)
         integrator.advance(t_end)
-    finally:
-        _restore(previous)
     return integrator
 
 

@@ -1,0 +1,17 @@
+"""Facet and cell tags of every domain: the one source of these numbers.
+
+  facets  END_PROXIMAL (s = 0, Gamma_D1), END_DISTAL (s = end, Gamma_D2),
+          CONTACT_1 / CONTACT_2 (Gamma_c1 on limb A, Gamma_c2 on limb B),
+          OUTER (the remaining outer surface, Robin springs), LUMEN
+  cells   ZONE_ID[kind] for healthy, pre_strangulation, strangulation, adhesion
+
+The values are stored in the cached meshes (``meshes/``): do not renumber.
+"""
+from __future__ import annotations
+
+from parallel_gut.config import ZONE_KINDS
+
+END_PROXIMAL, END_DISTAL, CONTACT_1, CONTACT_2, OUTER, LUMEN = 1, 2, 3, 4, 5, 6
+FACET_NAMES = {END_PROXIMAL: "end_proximal", END_DISTAL: "end_distal", CONTACT_1: "contact_1",
+               CONTACT_2: "contact_2", OUTER: "outer", LUMEN: "lumen"}
+ZONE_ID = {kind: i + 1 for i, kind in enumerate(ZONE_KINDS)}
