@@ -6,6 +6,9 @@ Other commands: ``scenes`` (list the built-in scenes), ``bench NAME [--out DIR]`
 Single-dash options (``-ep_ts_type beuler``, ``-snes_monitor``, ``-log_view``) go to the PETSc
 options database, which is initialised with them before anything else is imported.
 
+The FFCx/JIT compiler's build log is hidden (a first run prints one line saying that forms
+are being compiled); ``-v``/``--verbose`` shows it.
+
 Bad input (unknown scene, missing file, unknown key, wrong type, value out of range, a mesh
 that cannot be built) gives one ``error:`` line and exit status 2 on every rank, with no
 traceback and no output directory.
@@ -13,6 +16,7 @@ traceback and no output directory.
 from __future__ import annotations
 
 import argparse
+import logging
 import re
 import sys
 from pathlib import Path
@@ -38,9 +42,31 @@ def split_petsc_args(argv: list[str]) -> tuple[list[str], list[str]]:
     return ours, petsc
 
 
+class _QuietCompiler(logging.Filter):
+    """Drops the INFO records of the form compiler's C builds (setuptools logs every gcc
+    call on the root logger) and says once, on rank 0, that forms are being compiled. The
+    build redirects sys.stdout, hence sys.__stderr__."""
+
+    def __init__(self, rank: int):
+        super().__init__()
+        self.rank, self.said = rank, False
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.levelno >= logging.WARNING:
+            return True
+        if not self.said and "libffcx_" in record.getMessage():
+            self.said = True
+            if self.rank == 0:
+                sys.__stderr__.write("compiling forms (first run on this machine only)...\n")
+                sys.__stderr__.flush()
+        return False
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m parallel_gut", description=__doc__.split("\n")[0],
                                 epilog="PETSc options (single dash) are passed through.")
+    p.add_argument("-v", "--verbose", action="store_true",
+                   help="show the form compiler's build log")
     sub = p.add_subparsers(dest="command")
     run = sub.add_parser("run", help="run a scene (the default command)")
     run.add_argument("scene", nargs="?", default=None, help="built-in scene or TOML file")
@@ -79,6 +105,10 @@ def main(argv: list[str] | None = None) -> int:
     from mpi4py import MPI
     comm = MPI.COMM_WORLD
 
+    verbose = any(a in ("-v", "--verbose") for a in ours)
+    ours = [a for a in ours if a not in ("-v", "--verbose")]
+    if not verbose:
+        logging.getLogger().addFilter(_QuietCompiler(comm.rank))
     commands = {"run", "scenes", "bench", "report", "results", "-h", "--help"}
     if not ours or ours[0] not in commands:
         ours = ["run"] + ours
@@ -94,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{name:20s} {load(str(name)).scene.description}")
         return 0
 
-    from parallel_gut.mesh.geometry import GeometryError
+    from parallel_gut.mesh import GeometryError
     try:
         if args.command == "report":
             if comm.rank == 0:
@@ -121,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.restart is not None and not Path(args.restart, "meta.json").exists():
         return _fail(comm, f"--restart {args.restart}: no checkpoint there (meta.json missing)")
     try:
-        summary = simulation.run(cfg, out, comm, restart=args.restart)
+        summary = simulation.run_scene(cfg, out, comm, restart=args.restart)
     except (ConfigError, GeometryError, CheckpointError) as err:
         return _fail(comm, str(err))
     except Exception as err:  # a failure on one rank must not leave the others waiting

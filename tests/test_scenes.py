@@ -20,7 +20,7 @@ WINDOW = ["warmup.duration_s=20", "time.end_time_s=24", "time.output_interval_s=
 
 def _run(scene, out, extra=(), comm=MPI.COMM_SELF, restart=None):
     cfg = config.load(scene, COARSE + WINDOW + list(extra))
-    return simulation.run(cfg, out, comm, restart=restart)
+    return simulation.run_scene(cfg, out, comm, restart=restart)
 
 
 def _probes(folder):
@@ -92,7 +92,7 @@ def test_hernia_severe_delays_activation_in_and_past_the_zone(tmp_path):
     for scene in ("hernia-moderate", "hernia-severe"):
         cfg = config.load(scene, extra)
         cfg.output.probes = [config.Probe(name=f"p{s}", s_cm=s) for s in s_points]
-        simulation.run(cfg, tmp_path / scene, MPI.COMM_SELF)
+        simulation.run_scene(cfg, tmp_path / scene, MPI.COMM_SELF)
         rows = _probes(tmp_path / scene)
         crossings = [upward_crossings(rows[:, 0], rows[:, 1 + i], cfg.ep.activation_threshold)
                      for i in range(len(s_points))]

@@ -47,7 +47,7 @@ def _measure(out: Path, scratch: Path, comm, quick: bool) -> dict:
     rows, ref = [], None
     for n in values:
         folder = scratch / f"N{n}"
-        summary = simulation.run(config.load("mesentery", SETTINGS + [f"coupling.mechanics_every={n}"]),
+        summary = simulation.run_scene(config.load("mesentery", SETTINGS + [f"coupling.mechanics_every={n}"]),
                              folder, comm)
         u = _displacements(folder)
         if ref is None:

@@ -7,7 +7,6 @@ the figures of :mod:`parallel_gut.report`.
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -69,15 +68,20 @@ def write(out_file: str | Path, runs_dir: str | Path, comm=MPI.COMM_WORLD) -> Pa
     runs_dir = Path(runs_dir)
     for name in SCENES:
         if not (runs_dir / name / "summary.json").exists():
-            simulation.run(config.load(name), runs_dir / name, comm)
+            simulation.run_scene(config.load(name), runs_dir / name, comm)
     if comm.rank != 0:
         return Path(out_file)
     out_file = Path(out_file)
     page = report.write([runs_dir / n for n in SCENES], out_file.with_name(out_file.stem + "-figures.md"))
     runs = {n: report.read_run(runs_dir / n) for n in SCENES}
+    lines = _table(runs, runs_dir, page) + _findings(runs)
+    out_file.write_text("\n".join(lines) + "\n")
+    return out_file
+
+
+def _table(runs: dict, runs_dir: Path, page: Path) -> list[str]:
+    """The page's header and the table of the scenes' key figures."""
     res = {n: r["summary"]["results"] for n, r in runs.items()}
-    peak = {n: res[n].get("peak_displacement_cm") for n in SCENES}
-    delay = {n: res[n].get("activation_delay_s") for n in SCENES}
     cfg = runs["mesentery"]["summary"]["config"]
     lines = [
         "# The five scenes against the paper",
@@ -97,12 +101,23 @@ def write(out_file: str | Path, runs_dir: str | Path, comm=MPI.COMM_WORLD) -> Pa
     ]
     for n in SCENES:
         r = res[n]
-        lines.append(f"| {n} | {_fmt(peak[n])} | {_fmt(_amplitude(runs[n], 'paper_1'))} | "
+        lines.append(f"| {n} | {_fmt(r.get('peak_displacement_cm'))} | "
+                     f"{_fmt(_amplitude(runs[n], 'paper_1'))} | "
                      f"{_fmt(r.get('smallest_gap_cm'))} | {_contact_outputs(runs[n])} | "
-                     f"{_fmt(r.get('peak_contact_pressure_kPa'))} | {_fmt_delay(delay[n])} | "
+                     f"{_fmt(r.get('peak_contact_pressure_kPa'))} | "
+                     f"{_fmt_delay(r.get('activation_delay_s'))} | "
                      f"{_fmt(_facing_variation(runs[n]))} |")
+    return lines
+
+
+def _findings(runs: dict) -> list[str]:
+    """The paper's findings next to this model's."""
+    res = {n: r["summary"]["results"] for n, r in runs.items()}
+    peak = {n: res[n].get("peak_displacement_cm") for n in SCENES}
+    delay = {n: res[n].get("activation_delay_s") for n in SCENES}
+    cfg = runs["mesentery"]["summary"]["config"]
     ratio = peak["mesentery"] / peak["unconfined"] if peak["unconfined"] else float("nan")
-    lines += [
+    return [
         "",
         "## Findings",
         "",
@@ -150,5 +165,3 @@ def write(out_file: str | Path, runs_dir: str | Path, comm=MPI.COMM_WORLD) -> Pa
         "with the spatiotemporal maps of the figures page only by eye. The paper's 'geometric "
         "pressure' at the corners appears here as the pressure concentrations at the bend.",
     ]
-    out_file.write_text("\n".join(lines) + "\n")
-    return out_file

@@ -1,0 +1,174 @@
+"""What a scene records at each output time, and the results it reports at the end.
+
+The :class:`Recorder` owns the probes (point values of u_s, u and p), the XDMF field list, the
+mechanics/contact diagnostics history and their peaks. It reads the models through their
+public outputs and hands the numbers to :class:`parallel_gut.io.output.RunOutput`, the only
+writer; :meth:`results` turns the series into the ``results`` table of ``summary.json``.
+"""
+from __future__ import annotations
+
+import numpy as np
+from dolfinx import fem
+
+from parallel_gut.config import Config
+from parallel_gut.io.probes import PointProbes
+from parallel_gut.post import analysis
+
+
+def probe_points_at_s(domain, cfg: Config, s) -> np.ndarray:
+    """Mid-wall points on the theta = 0 side (+z) of the tube at arc lengths ``s`` (on the
+    centreline for a slab)."""
+    p = domain.centreline.point(s)
+    if domain.kind == "slab":
+        return p
+    tube = cfg.geometry.tube
+    return p + (tube.outer_radius_cm - 0.5 * tube.wall_thickness_cm) * np.array([0.0, 0.0, 1.0])
+
+
+def probe_points(domain, cfg: Config):
+    """Names, points (N, 3) and arc lengths of the configured probes.
+
+    A probe given by arc length sits at mid-wall on the theta = 0 side (+z) of the tube, or
+    on the centreline of a slab; ``output.lumen_probes`` adds equally spaced ones."""
+    line = domain.centreline
+    names, points = [], []
+    for probe in cfg.output.probes:
+        names.append(probe.name)
+        points.append(np.array(probe.point_cm, float) if probe.point_cm
+                      else probe_points_at_s(domain, cfg, probe.s_cm)[0])
+    n = cfg.output.lumen_probes
+    for s in (np.arange(n) + 0.5) * line.length / max(n, 1):
+        names.append(f"s{s:.2f}")
+        points.append(probe_points_at_s(domain, cfg, s)[0])
+    points = np.array(points).reshape(-1, 3)
+    s_values = line.locate(points)["s"] if len(points) else np.zeros(0)
+    return names, points, s_values
+
+
+def nodal_at_probes(ep, probes: PointProbes, nodal: np.ndarray) -> np.ndarray:
+    """An owned nodal EP field with NaN holes, at the probes (NaN where any node is NaN)."""
+    value, known = fem.Function(ep.V0), fem.Function(ep.V0)
+    n = ep.n_owned
+    value.x.array[:n] = np.nan_to_num(nodal, nan=0.0)
+    known.x.array[:n] = np.isfinite(nodal)
+    value.x.scatter_forward()
+    known.x.scatter_forward()
+    v = probes.evaluate(value)[:, 0]
+    k = probes.evaluate(known)[:, 0]
+    return np.where(k > 1 - 1e-9, v, np.nan)
+
+
+class Recorder:
+    """Probes, fields and diagnostics of one run (see the module docstring)."""
+
+    def __init__(self, cfg: Config, domain, ep=None, mechanics=None, contact=None):
+        self.cfg, self.domain = cfg, domain
+        self.ep, self.mechanics, self.contact = ep, mechanics, contact
+        self.names, self.points, self.s_probes = probe_points(domain, cfg)
+        self.probes = PointProbes(domain.mesh, self.points, self.names)
+        self.fields, self._quantities = [], []
+        if ep is not None:
+            self.fields.append(ep.smc_potential)
+            self._quantities.append(("smc_potential",
+                                     lambda: self.probes.evaluate(ep.smc_potential)))
+        if mechanics is not None:
+            self.fields += mechanics.output_functions()
+            self._quantities.append(("u", lambda: self.probes.evaluate(
+                mechanics.displacement_out)))
+            self._quantities.append(("pressure", lambda: self.probes.evaluate(
+                mechanics.pressure_out)))
+        self.columns = [f"{name}.{q}" for name in self.names for q in self._column_names()]
+        self.history, self.series, self.times = [], [], []
+        self.peaks = {"peak_displacement_cm": 0.0, "smallest_gap_cm": float("inf"),
+                      "peak_contact_pressure_kPa": 0.0}
+
+    def _column_names(self):
+        for name, _ in self._quantities:
+            yield from (("u_x", "u_y", "u_z") if name == "u" else (name,))
+
+    def open(self, output) -> None:
+        """Start the run's field and probe files."""
+        if self.cfg.output.fields:
+            output.open_fields(self.domain.mesh, self.fields)
+        output.open_probes(self.columns)
+
+    def record(self, output, t: float, report=None) -> None:
+        """Probe values, fields and diagnostics at time ``t``; collective."""
+        if self.ep is not None:
+            self.ep.update_outputs()
+        if self.mechanics is not None:
+            self.mechanics.update_outputs()
+        values = np.hstack([f() for _, f in self._quantities]) if self._quantities \
+            else np.zeros((len(self.names), 0))
+        self.series.append(values)
+        self.times.append(float(t))
+        output.write_probes(t, values.ravel())
+        output.write_fields(t)
+        if self.mechanics is not None:
+            self.history.append(self._diagnostics(t, report))
+
+    def _diagnostics(self, t: float, report) -> dict:
+        mech, contact, peaks = self.mechanics, self.contact, self.peaks
+        entry = {"t_s": float(t), "max_displacement_cm": mech.max_displacement(),
+                 "volume_defect": mech.volume_change()}
+        if report is not None:
+            entry.update(newton_its=report.newton_its, cutbacks=report.cutbacks,
+                         krylov_its_per_newton=report.krylov_its_per_newton)
+        if contact is not None:
+            st = contact.stats()
+            entry.update(smallest_gap_cm=st["smallest_gap_cm"],
+                         max_penetration_cm=st["max_penetration_cm"],
+                         max_contact_pressure_kPa=st["max_pressure_kPa"],
+                         active_contact_points=st["active_points"])
+            if st["smallest_gap_cm"] is not None:
+                peaks["smallest_gap_cm"] = min(peaks["smallest_gap_cm"], st["smallest_gap_cm"])
+            peaks["peak_contact_pressure_kPa"] = max(peaks["peak_contact_pressure_kPa"],
+                                                     st["max_pressure_kPa"])
+        peaks["peak_displacement_cm"] = max(peaks["peak_displacement_cm"],
+                                            entry["max_displacement_cm"])
+        return entry
+
+    def progress_note(self) -> str:
+        """max |u| and the smallest gap of the last output, for the progress line."""
+        if not self.history:
+            return ""
+        last = self.history[-1]
+        note = f"max|u| {last['max_displacement_cm']:.3f} cm"
+        if self.contact is not None and last.get("smallest_gap_cm") is not None:
+            note += f", gap {last['smallest_gap_cm']:.3f} cm"
+        return note
+
+    # ----------------------------------------------------------------------------------------
+    def results(self, integrator=None, coupling=None) -> dict:
+        """The ``results`` table of summary.json; collective."""
+        cfg, ep = self.cfg, self.ep
+        results = {"probes": [{"name": n, "point_cm": self.points[i].tolist(),
+                               "s_cm": float(self.s_probes[i])} for i, n in enumerate(self.names)]}
+        if ep is not None:
+            us = np.array([v[:, 0] for v in self.series])
+            first = nodal_at_probes(ep, self.probes, integrator.activation.times)
+            times = np.array(self.times)
+            for i, p in enumerate(results["probes"]):
+                p["first_activation_s"] = float(first[i])
+                p["period_s"] = analysis.mean_period(times, us[:, i], cfg.ep.activation_threshold)
+            results["ep"] = integrator.stats()
+            results["activation_delay_s"] = self._activation_delay(integrator.activation)
+        if self.mechanics is not None:
+            skipped = coupling.skipped if coupling is not None else 0
+            results["mechanics"] = {"history": self.history, **self.mechanics.stats(),
+                                    "skipped_unchanged_activation": skipped}
+            results["peak_displacement_cm"] = self.peaks["peak_displacement_cm"]
+        if self.contact is not None:
+            gap = self.peaks["smallest_gap_cm"]
+            results["smallest_gap_cm"] = gap if np.isfinite(gap) else None
+            results["peak_contact_pressure_kPa"] = self.peaks["peak_contact_pressure_kPa"]
+            results["contact"] = self.contact.stats()
+        return results
+
+    def _activation_delay(self, activation) -> float:
+        """Time the first slow wave of the run needs from one delay point to the other."""
+        points = probe_points_at_s(self.domain, self.cfg, np.array(self.cfg.output.delay_s_cm))
+        probes = PointProbes(self.domain.mesh, points, ["a", "b"])
+        crossings = np.array([nodal_at_probes(self.ep, probes, activation.crossings[:, k])
+                              for k in range(activation.crossings.shape[1])])  # (K, 2)
+        return analysis.wave_delay(crossings[:, 0], crossings[:, 1])
