@@ -21,7 +21,7 @@ import re
 import sys
 from pathlib import Path
 
-EXIT_INPUT = 2
+from parallel_gut.failures import EXIT_INPUT  # exit statuses: parallel_gut/failures.py
 _NUMBER = re.compile(r"^-?\d+(\.\d*)?([eE][-+]?\d+)?$")
 
 
@@ -145,8 +145,16 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, GeometryError) as err:
         return _fail(comm, str(err))
 
+    return _run(cfg, args, comm)
+
+
+def _run(cfg, args, comm) -> int:
+    """Run the scene; map each way a run can end to its exit status (parallel_gut.failures)."""
     from parallel_gut import simulation
+    from parallel_gut.config import ConfigError
+    from parallel_gut.failures import EXIT_INTERRUPTED, EXIT_NUMERICAL, Interrupted, NumericalFailure
     from parallel_gut.io.checkpoint import CheckpointError
+    from parallel_gut.mesh import GeometryError
     out = args.out or f"results/{cfg.scene.name}"
     if args.restart is not None and not Path(args.restart, "meta.json").exists():
         return _fail(comm, f"--restart {args.restart}: no checkpoint there (meta.json missing)")
@@ -154,6 +162,17 @@ def main(argv: list[str] | None = None) -> int:
         summary = simulation.run_scene(cfg, out, comm, restart=args.restart)
     except (ConfigError, GeometryError, CheckpointError) as err:
         return _fail(comm, str(err))
+    except NumericalFailure as failure:
+        if comm.rank == 0:
+            print(f"failed: {failure} (step {failure.step}, t = {failure.time_s:g} s, "
+                  f"{failure.quantity}); last good state in {out}/checkpoint", file=sys.stderr,
+                  flush=True)
+        return EXIT_NUMERICAL
+    except Interrupted as stop:
+        if comm.rank == 0:
+            print(f"interrupted at t = {stop.time_s:g} s; continue with: --restart "
+                  f"{stop.checkpoint} --out DIR", file=sys.stderr, flush=True)
+        return EXIT_INTERRUPTED
     except Exception as err:  # a failure on one rank must not leave the others waiting
         print(f"error (rank {comm.rank}): {type(err).__name__}: {err}", file=sys.stderr, flush=True)
         comm.Abort(1)

@@ -1,0 +1,43 @@
+"""How a run ends when it does not end normally, and the exit status each way gets.
+
+=====  =====================================================================================
+ 0     the run reached its end time
+ 2     bad input (config, scene, mesh, checkpoint, output directory): one ``error:`` line,
+       nothing written
+ 3     numerical failure, stopped cleanly (:class:`NumericalFailure`): the message names the
+       step, the time and the quantity; the output directory holds a checkpoint of the last
+       good state and a summary with ``"failed"``
+ 75    interrupted by a signal (EX_TEMPFAIL, :class:`Interrupted`): a checkpoint and a summary
+       with ``"interrupted": true`` were written; ``--restart DIR/checkpoint`` continues
+ 1     anything else (a bug): every rank ends, the message is printed
+=====  =====================================================================================
+"""
+from __future__ import annotations
+
+EXIT_OK = 0
+EXIT_BUG = 1
+EXIT_INPUT = 2
+EXIT_NUMERICAL = 3
+EXIT_INTERRUPTED = 75
+
+
+class NumericalFailure(RuntimeError):
+    """The solution stopped being a solution: a non-finite field, a solver that gave up
+    after its cut-backs, an explicit step that cannot be stable. Collective: raised on every
+    rank alike (the checks that raise it reduce over ranks first)."""
+
+    def __init__(self, message: str, *, step: str, time_s: float, quantity: str):
+        super().__init__(message)
+        self.step, self.time_s, self.quantity = step, float(time_s), quantity
+
+    def as_dict(self) -> dict:
+        return {"message": str(self), "step": self.step, "time_s": self.time_s,
+                "quantity": self.quantity}
+
+
+class Interrupted(Exception):
+    """A stop signal arrived; the run finished its step, checkpointed and stopped."""
+
+    def __init__(self, time_s: float, checkpoint: str, summary: dict | None = None):
+        super().__init__(f"interrupted at t = {time_s:g} s")
+        self.time_s, self.checkpoint, self.summary = float(time_s), checkpoint, summary
