@@ -98,3 +98,25 @@ def test_a_failed_run_leaves_the_previous_output_and_no_partial(tmp_path):
     assert not (tmp_path / "run.partial").exists()
     assert (out / "kept.txt").read_text() == "first run"
     assert not (out / "half.txt").exists()
+
+
+def test_form_compiler_log_is_quiet_unless_verbose(tmp_path):
+    """A first run (empty JIT cache) prints one line of ours about compiling, none of the
+    compiler's build log; -v shows the build log."""
+    import os
+    import subprocess
+    import sys
+    from conftest import ROOT
+    args = ["ep-cable", "--set", "time.end_time_s=0.2", "--set", "output.fields=false"]
+    outputs = {}
+    for name, extra in (("quiet", []), ("verbose", ["-v"])):
+        cache = tmp_path / f"cache-{name}"          # an empty JIT cache: forms are compiled
+        env = dict(os.environ, PYTHONPATH=str(ROOT), HOME=str(cache), XDG_CACHE_HOME=str(cache))
+        result = subprocess.run([sys.executable, "-m", "parallel_gut", *args, *extra, "--out",
+                                 str(tmp_path / name)], env=env, capture_output=True, text=True,
+                                timeout=600)
+        assert result.returncode == 0, result.stderr
+        outputs[name] = result.stdout + result.stderr
+    quiet, verbose = outputs["quiet"], outputs["verbose"]
+    assert quiet.count("compiling forms") == 1 and "INFO" not in quiet and "gcc" not in quiet
+    assert "libffcx_" in verbose and "compiling forms" not in verbose

@@ -2,6 +2,7 @@
 incompressibility under refinement, Newton's rate, the Robin springs, cut-backs."""
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
@@ -11,29 +12,22 @@ from dolfinx import fem
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from parallel_gut.mechanics import boundary_conditions as bc
 from parallel_gut import config
-from parallel_gut.mechanics import fibres
-from parallel_gut.mesh import OUTER, build as build_domain
-from parallel_gut.mechanics.material import Material
 from parallel_gut.mechanics import Mechanics, MechanicsDivergence, prescribed_smc_potential
+from parallel_gut.mechanics import boundary_conditions as bc
+from parallel_gut.mechanics import fibres
+from parallel_gut.mechanics.material import Material
+from parallel_gut.mesh import OUTER, build as build_domain
+from parallel_gut.solvers import options as options_
 
 MU, K1, K2 = 2.5, 5.14, 1.19
 
 
 @pytest.fixture
 def petsc_options():
-    """Set PETSc options for one test and remove them afterwards."""
-    opts = PETSc.Options()
-    given = []
-
-    def _set(**kwargs):
-        for key, value in kwargs.items():
-            opts[key] = value
-            given.append(key)
-    yield _set
-    for key in given:
-        opts.delValue(key)
+    """Set PETSc options for one test (solvers.options.temporary) and restore them after."""
+    with contextlib.ExitStack() as stack:
+        yield lambda **options: stack.enter_context(options_.temporary(options))
 
 
 def cube(n, comm=MPI.COMM_WORLD):
