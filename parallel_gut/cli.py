@@ -10,8 +10,10 @@ The FFCx/JIT compiler's build log is hidden (a first run prints one line saying 
 are being compiled); ``-v``/``--verbose`` shows it.
 
 Bad input (unknown scene, missing file, unknown key, wrong type, value out of range, a mesh
-that cannot be built) gives one ``error:`` line and exit status 2 on every rank, with no
-traceback and no output directory.
+that cannot be built or would not fit in memory, an output directory that cannot be written)
+gives one ``error:`` line and exit status 2 on every rank, with no traceback and no output
+directory (an earlier complete one stays). An error that only one rank sees ends every rank
+(MPI_Abort), never a hang: see :func:`_leave`.
 """
 from __future__ import annotations
 
@@ -19,9 +21,11 @@ import argparse
 import logging
 import re
 import sys
+import time
+import traceback
 from pathlib import Path
 
-from parallel_gut.failures import EXIT_INPUT  # exit statuses: parallel_gut/failures.py
+from parallel_gut.failures import EXIT_BUG, EXIT_INPUT  # exit statuses: parallel_gut/failures.py
 _NUMBER = re.compile(r"^-?\d+(\.\d*)?([eE][-+]?\d+)?$")
 
 
@@ -75,7 +79,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="override one config key, e.g. --set time.end_time_s=30")
     run.add_argument("--restart", default=None, metavar="CHECKPOINT",
                      help="continue from a checkpoint directory (DIR/checkpoint of an earlier "
-                          "run of the same scene on the same number of ranks)")
+                          "run of the same scene and mesh, on any number of ranks)")
     sub.add_parser("scenes", help="list the built-in scenes")
     bench = sub.add_parser("bench", help="run a named benchmark")
     bench.add_argument("name", help="benchmark name (see 'bench list')")
@@ -91,20 +95,39 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+_FAILURE: list[str] = []      # this rank's last error message (for _leave)
+
+
 def _fail(comm, message: str) -> int:
+    """One ``error:`` line (on rank 0; every rank is expected to fail alike) and exit 2."""
+    _FAILURE.append(message)
     if comm.rank == 0:
         print(f"error: {message}", file=sys.stderr, flush=True)
     return EXIT_INPUT
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command line; returns the exit status (parallel_gut/failures.py) on every rank."""
     argv = sys.argv[1:] if argv is None else list(argv)
     ours, petsc = split_petsc_args(argv)
     import petsc4py
     petsc4py.init([sys.argv[0]] + petsc)
     from mpi4py import MPI
     comm = MPI.COMM_WORLD
+    exit_comm = comm.Dup()
+    status = EXIT_BUG
+    try:
+        status = _main(ours, comm)
+    except Exception:                  # a bug: the traceback, then every rank ends
+        if comm.size == 1:
+            raise
+        print(f"error (rank {comm.rank}): uncaught exception", file=sys.stderr, flush=True)
+        traceback.print_exc()
+        sys.stderr.flush()
+    return _leave(exit_comm, status)
 
+
+def _main(ours: list[str], comm) -> int:
     verbose = any(a in ("-v", "--verbose") for a in ours)
     ours = [a for a in ours if a not in ("-v", "--verbose")]
     if not verbose:
@@ -141,11 +164,51 @@ def main(argv: list[str] | None = None) -> int:
             from parallel_gut.bench import run_benchmark
             run_benchmark(args.name, args.out or "results/bench", comm, quick=args.quick)
             return 0
-        cfg = load(args.scene, args.set)
     except (ConfigError, GeometryError) as err:
         return _fail(comm, str(err))
 
+    # A run: the configuration, the mesh's memory and the output directory are checked on
+    # every rank alike before anything is built (one rank's error is every rank's).
+    from parallel_gut.config import check_memory
+    from parallel_gut.io.output import OutputError, check_writable
+    cfg, error = None, None
+    try:
+        cfg = load(args.scene, args.set)
+    except (ConfigError, GeometryError) as err:
+        error = str(err)
+    error = next((e for e in comm.allgather(error) if e), None)
+    if error:
+        return _fail(comm, error)
+    try:
+        check_memory(cfg, comm)
+        check_writable(args.out or f"results/{cfg.scene.name}", comm)
+    except (ConfigError, OutputError) as err:
+        return _fail(comm, str(err))
     return _run(cfg, args, comm)
+
+
+#: How long a rank that failed waits at the end for the others before it aborts them all.
+EXIT_WAIT_S = 30.0
+
+
+def _leave(exit_comm, status: int) -> int:
+    """Every rank ends here. A rank that failed (status != 0) waits at most EXIT_WAIT_S for
+    the others (a non-blocking barrier on a communicator of its own, so that it cannot
+    match a collective of the model's); if they do not come -- they are waiting inside a
+    collective for this rank -- it ends them all with MPI_Abort(status): never a hang."""
+    if exit_comm.size == 1:
+        return status
+    request = exit_comm.Ibarrier()
+    deadline = time.monotonic() + EXIT_WAIT_S
+    while not request.Test():
+        if status != 0 and time.monotonic() > deadline:
+            what = f"{_FAILURE[-1]}; " if _FAILURE and exit_comm.rank != 0 else ""
+            print(f"error (rank {exit_comm.rank}): {what}the other ranks did not end within "
+                  f"{EXIT_WAIT_S:g} s of this rank's failure; aborting all ranks",
+                  file=sys.stderr, flush=True)
+            exit_comm.Abort(status)
+        time.sleep(0.01)
+    return status
 
 
 def _run(cfg, args, comm) -> int:
@@ -153,26 +216,33 @@ def _run(cfg, args, comm) -> int:
     from parallel_gut import simulation
     from parallel_gut.config import ConfigError
     from parallel_gut.failures import EXIT_INTERRUPTED, EXIT_NUMERICAL, Interrupted, NumericalFailure
-    from parallel_gut.io.checkpoint import CheckpointError
+    from parallel_gut.io.checkpoint import CheckpointError, find as find_checkpoint
+    from parallel_gut.io.output import OutputError
     from parallel_gut.mesh import GeometryError
     out = args.out or f"results/{cfg.scene.name}"
-    if args.restart is not None and not Path(args.restart, "meta.json").exists():
-        return _fail(comm, f"--restart {args.restart}: no checkpoint there (meta.json missing)")
+    if args.restart is not None:
+        try:
+            find_checkpoint(args.restart)   # or its .previous after an interrupted write
+        except CheckpointError as err:
+            return _fail(comm, f"--restart {err}")
     try:
         summary = simulation.run_scene(cfg, out, comm, restart=args.restart)
     except (ConfigError, GeometryError, CheckpointError) as err:
         return _fail(comm, str(err))
     except NumericalFailure as failure:
         if comm.rank == 0:
+            kept = (f"last good state in {out}/checkpoint"
+                    if Path(out, "checkpoint", "meta.json").exists() else "no checkpoint kept")
             print(f"failed: {failure} (step {failure.step}, t = {failure.time_s:g} s, "
-                  f"{failure.quantity}); last good state in {out}/checkpoint", file=sys.stderr,
-                  flush=True)
+                  f"{failure.quantity}); {kept}", file=sys.stderr, flush=True)
         return EXIT_NUMERICAL
     except Interrupted as stop:
         if comm.rank == 0:
             print(f"interrupted at t = {stop.time_s:g} s; continue with: --restart "
                   f"{stop.checkpoint} --out DIR", file=sys.stderr, flush=True)
         return EXIT_INTERRUPTED
+    except OutputError as err:  # unwritable or full output directory (io/output.py); if
+        return _fail(comm, str(err))  # only some ranks saw it, _leave ends the others
     except Exception as err:  # a failure on one rank must not leave the others waiting
         print(f"error (rank {comm.rank}): {type(err).__name__}: {err}", file=sys.stderr, flush=True)
         comm.Abort(1)

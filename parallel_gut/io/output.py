@@ -3,6 +3,13 @@
 A run writes into ``DIR.partial`` and renames it to ``DIR`` only when it completes, so an
 output directory is never left half-written and an earlier complete run in ``DIR`` survives
 a failed one. Physics modules never write files: they return values and this module writes.
+
+An output directory that cannot be written (no permission, read-only or full file system,
+a file in the way) raises :class:`OutputError` naming the directory and the cause: up front
+(:func:`check_writable`, also called by the command line before the scene is built), and
+during the run, where the writes of one rank (probes.csv, summary.json on rank 0) or of all
+(XDMF fields) are agreed on by every rank so that all of them raise it together. The
+partial directory is removed; an earlier complete ``DIR`` stays.
 """
 from __future__ import annotations
 
@@ -15,6 +22,74 @@ from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
+
+
+class OutputError(RuntimeError):
+    """The output directory cannot be written. ``collective``: raised on every rank alike
+    (else only on the ranks whose write failed: the caller must end the others)."""
+
+    def __init__(self, message: str, collective: bool = True):
+        super().__init__(message)
+        self.collective = collective
+
+
+def _describe(err: BaseException) -> str:
+    """The cause of a failed write, on one line."""
+    if isinstance(err, OSError):
+        where = f": {err.filename}" if err.filename else ""
+        text = f"{err.strerror or err}{where}"
+    else:
+        text = f"{type(err).__name__}: {err}"
+    return " ".join(text.split())
+
+
+def _agree(comm, error: str | None, what: str, root: int | None = 0) -> None:
+    """Raise OutputError on every rank if the write of ``root`` (None: of any rank) failed.
+    Collective."""
+    if root is None:
+        errors = [e for e in comm.allgather(error) if e]
+        error = errors[0] if errors else None
+    else:
+        error = comm.bcast(error, root=root)
+    if error:
+        raise OutputError(f"{what}: {error}")
+
+
+#: Bytes written (and synced) by the up-front check: a full file system fails it.
+PROBE_BYTES = 1 << 16
+
+
+def _probe_write(parent: Path) -> str | None:
+    """Create ``parent`` and write, sync and remove a test file in it; the error or None."""
+    try:
+        if parent.exists() and not parent.is_dir():
+            return f"{parent} is not a directory"
+        parent.mkdir(parents=True, exist_ok=True)
+        probe = parent / f".parallel_gut-write-test-{os.getpid()}"
+        try:
+            with open(probe, "wb") as fh:
+                fh.write(b"\0" * PROBE_BYTES)
+                fh.flush()
+                os.fsync(fh.fileno())
+        finally:
+            probe.unlink(missing_ok=True)
+    except OSError as err:
+        return _describe(err)
+    return None
+
+
+def check_writable(out_dir: str | Path, comm=MPI.COMM_WORLD) -> None:
+    """Raise OutputError (on every rank) unless rank 0 can create ``out_dir``'s partial
+    directory and write to it: the parent is created if missing, a file named like the
+    output directory is refused. Collective."""
+    final = Path(out_dir)
+    error = None
+    if comm.rank == 0:
+        if final.exists() and not final.is_dir():
+            error = f"{final} exists and is not a directory"
+        else:
+            error = _probe_write(final.absolute().parent)
+    _agree(comm, error, f"output directory {final} cannot be written")
 
 
 def _json_default(obj):
@@ -57,38 +132,68 @@ class RunOutput:
         self.comm = comm
         self.final = Path(out_dir)
         self.dir = self.final.with_name(self.final.name + ".partial")
-        if comm.rank == 0:
-            shutil.rmtree(self.dir, ignore_errors=True)
-            self.dir.mkdir(parents=True)
-        comm.barrier()
         self._xdmf = None
         self._fields = []
         self._csv = None
         self._t0 = time.perf_counter()
+        check_writable(self.final, comm)
+        error = None
+        if comm.rank == 0:
+            try:
+                shutil.rmtree(self.dir, ignore_errors=True)
+                self.dir.mkdir(parents=True)
+            except OSError as err:
+                error = _describe(err)
+        _agree(comm, error, f"output directory {self.final} cannot be written")
+
+    def _failed(self, what: str) -> str:
+        return f"output directory {self.final}: writing {what} failed"
 
     # fields -----------------------------------------------------------------------------
     def open_fields(self, mesh, functions, name: str = "fields.xdmf") -> None:
         """XDMF time series of P1 ``functions`` (ParaView opens it on both stacks)."""
         from dolfinx.io import XDMFFile
-        self._xdmf = XDMFFile(self.comm, str(self.dir / name), "w")
-        self._xdmf.write_mesh(mesh)
+        error = None
+        try:
+            self._xdmf = XDMFFile(self.comm, str(self.dir / name), "w")
+            self._xdmf.write_mesh(mesh)
+        except (OSError, RuntimeError) as err:
+            error = _describe(err)
+        _agree(self.comm, error, self._failed(name), root=None)
         self._fields = list(functions)
 
     def write_fields(self, t: float) -> None:
         if self._xdmf is not None:
-            for f in self._fields:
-                self._xdmf.write_function(f, t)
+            error = None
+            try:
+                for f in self._fields:
+                    self._xdmf.write_function(f, t)
+            except (OSError, RuntimeError) as err:
+                error = _describe(err)
+            _agree(self.comm, error, self._failed(f"the fields at t = {t:g} s"), root=None)
 
     # probes -----------------------------------------------------------------------------
     def open_probes(self, columns: list[str]) -> None:
+        """Start probes.csv (rank 0 writes it). Collective, as is :meth:`write_probes`."""
+        error = None
         if self.comm.rank == 0:
-            self._csv = open(self.dir / "probes.csv", "w")
-            self._csv.write(",".join(["t"] + columns) + "\n")
+            try:
+                self._csv = open(self.dir / "probes.csv", "w")
+                self._csv.write(",".join(["t"] + columns) + "\n")
+                self._csv.flush()
+            except OSError as err:
+                error = _describe(err)
+        _agree(self.comm, error, self._failed("probes.csv"))
 
     def write_probes(self, t: float, values) -> None:
+        error = None
         if self._csv is not None:
-            self._csv.write(",".join([f"{t:.6g}"] + [f"{v:.15g}" for v in values]) + "\n")
-            self._csv.flush()
+            try:
+                self._csv.write(",".join([f"{t:.6g}"] + [f"{v:.15g}" for v in values]) + "\n")
+                self._csv.flush()
+            except OSError as err:
+                error = _describe(err)
+        _agree(self.comm, error, self._failed(f"probes.csv at t = {t:g} s"))
 
     # progress ---------------------------------------------------------------------------
     def progress(self, t: float, t_end: float, steps: int, extra: str = "",
@@ -116,15 +221,33 @@ class RunOutput:
         return self.dir / name
 
     def finish(self, summary: dict) -> Path:
-        """Write summary.json and move the directory into place; collective."""
-        self._close()
-        self.comm.barrier()
+        """Write summary.json and move the directory into place; collective. The earlier
+        ``DIR`` is moved aside first and removed only once the new one is in place."""
+        error = None
+        try:
+            self._close()
+        except (OSError, RuntimeError) as err:
+            error = _describe(err)
+        _agree(self.comm, error, self._failed("the field and probe files"), root=None)
         if self.comm.rank == 0:
-            write_json(self.dir / "summary.json", summary)
-            if self.final.exists():
-                shutil.rmtree(self.final)
-            os.replace(self.dir, self.final)
-        self.comm.barrier()
+            try:
+                write_json(self.dir / "summary.json", summary)
+            except OSError as err:
+                error = _describe(err)
+        _agree(self.comm, error, self._failed("summary.json"))
+        if self.comm.rank == 0:
+            old = self.final.with_name(f".{self.final.name}.replaced-{os.getpid()}")
+            try:
+                if self.final.exists():
+                    os.replace(self.final, old)
+                os.replace(self.dir, self.final)
+            except OSError as err:
+                error = _describe(err)
+                if old.exists() and not self.final.exists():
+                    os.replace(old, self.final)        # put the earlier run back
+            shutil.rmtree(old, ignore_errors=True)
+        _agree(self.comm, error, f"output directory {self.final}: moving the run into place "
+                                 "failed")
         return self.final
 
     def __enter__(self) -> "RunOutput":
@@ -132,14 +255,38 @@ class RunOutput:
 
     def __exit__(self, exc_type, exc, tb) -> bool:
         if exc_type is not None:
-            self.abort()
+            self.abort(collective=self.comm.size == 1 or _collective(exc))
+            if issubclass(exc_type, OSError):
+                # a write outside this class (a checkpoint, a plot) on some ranks only
+                raise OutputError(f"{_describe(exc)} (the run's output {self.final} was not "
+                                  "written; an earlier one there is kept)",
+                                  collective=False) from exc
         return False
 
-    def abort(self) -> None:
-        """Remove the partial directory after a failure (not collective)."""
+    def abort(self, collective: bool = True) -> None:
+        """Remove the partial directory after a failure (not collective). ``collective``:
+        the failure is every rank's, so the XDMF file (whose close is collective) is closed;
+        else it is left open -- a rank that failed alone must not wait in the close for
+        ranks that wait elsewhere for it; the command line then ends them all -- and this
+        rank removes the partial directory itself (rank 0 may not live to do it)."""
+        if not collective and self._xdmf is not None:
+            _UNCLOSED.append(self._xdmf)      # keep it alive: its destructor would close it
+            self._xdmf = None
         try:
             self._close()
         except Exception:
             pass
-        if self.comm.rank == 0:
+        if self.comm.rank == 0 or not collective:
             shutil.rmtree(self.dir, ignore_errors=True)
+
+
+#: XDMF files of failed runs left open by :meth:`RunOutput.abort` (see there).
+_UNCLOSED: list = []
+
+
+def _collective(exc: BaseException) -> bool:
+    """Whether an exception is raised on every rank alike (documented as such)."""
+    from parallel_gut.failures import Interrupted, NumericalFailure
+    return (getattr(exc, "collective", False) is True
+            or isinstance(exc, (NumericalFailure, Interrupted))
+            or type(exc).__name__ == "StopRequested")     # io/signals.py
