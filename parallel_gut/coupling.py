@@ -13,6 +13,7 @@ import numpy as np
 from mpi4py import MPI
 
 from parallel_gut.config import Config
+from parallel_gut.io import checkpoint
 
 
 class StaggeredCoupling:
@@ -49,9 +50,21 @@ class StaggeredCoupling:
         self.last_drive = self._pending
 
     # Checkpoint: the arrays and scalars of this object's state (keys as in earlier versions).
-    def checkpoint(self) -> tuple[dict, dict]:
-        arrays = {} if self.last_drive is None else {"coupling_last_drive": self.last_drive}
+    # ``space``: the function space of the potential given to mechanics_due (the EP's P1);
+    # without it the drive is returned as the plain local array (an in-memory copy only).
+    def checkpoint(self, space=None) -> tuple[dict, dict]:
+        if self.last_drive is None:
+            arrays = {}
+        elif space is None:
+            arrays = {"coupling_last_drive": self.last_drive.copy()}
+        else:
+            owned = space.dofmap.index_map.size_local * space.dofmap.index_map_bs
+            arrays = {"coupling_last_drive": checkpoint.on_dofs(self.last_drive[:owned].copy(),
+                                                                space)}
         return arrays, {"has_drive": self.last_drive is not None}
 
-    def restore(self, arrays: dict, meta: dict) -> None:
-        self.last_drive = arrays["coupling_last_drive"] if meta["has_drive"] else None
+    def restore(self, arrays, meta: dict, space=None) -> None:
+        """From :meth:`checkpoint`'s arrays or a checkpoint read back (io.checkpoint); the
+        drive comes back on all local dofs of ``space`` (owned and ghost)."""
+        self.last_drive = checkpoint.restored(arrays, "coupling_last_drive", space, ghosts=True) \
+            if meta["has_drive"] else None

@@ -23,6 +23,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from parallel_gut import compat
+from parallel_gut.io import checkpoint
 
 
 class Penalty:
@@ -166,16 +167,17 @@ class Penalty:
         self.pressure.x.scatter_forward()
 
     def checkpoint_arrays(self) -> dict:
-        """The owned multiplier values (all other state is rebuilt by the next search)."""
+        """The owned multiplier values, a checkpoint Field on Q (all other state is rebuilt
+        by the next search)."""
         m = self.multiplier
-        return {"contact_multiplier": m.x.array[:m.function_space.dofmap.index_map.size_local]
-                .copy()}
+        owned = m.x.array[:m.function_space.dofmap.index_map.size_local].copy()
+        return {"contact_multiplier": checkpoint.on_dofs(owned, self.Q)}
 
-    def restore_arrays(self, arrays: dict) -> None:
+    def restore_arrays(self, arrays) -> None:
+        """From :meth:`checkpoint_arrays` or a checkpoint read back (io.checkpoint)."""
         if "contact_multiplier" in arrays:
-            m = self.multiplier
-            m.x.array[:len(arrays["contact_multiplier"])] = arrays["contact_multiplier"]
-            m.x.scatter_forward()
+            self.multiplier.x.array[:] = checkpoint.restored(arrays, "contact_multiplier",
+                                                             self.Q, ghosts=True)
 
     # ----------------------------------------------------------------------------------------
     # Diagnostics

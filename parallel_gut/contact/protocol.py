@@ -47,7 +47,10 @@ class ContactModel(Protocol):
         """Diagnostics of the last update (collective)."""
 
     def checkpoint_arrays(self) -> dict:
-        """The model's own state a restart needs (owned values; keys unique in a checkpoint)."""
+        """The model's own state a restart needs (owned values; keys unique in a checkpoint):
+        ``io.checkpoint.on_dofs(values, space)`` Fields restart on any rank count, plain
+        arrays only on the partition that wrote them."""
 
-    def restore_arrays(self, arrays: dict) -> None:
-        """Restore what :meth:`checkpoint_arrays` gave (``arrays`` may hold other keys)."""
+    def restore_arrays(self, arrays) -> None:
+        """Restore what :meth:`checkpoint_arrays` gave (``arrays`` may hold other keys; read
+        them with ``io.checkpoint.restored(arrays, name, space)``)."""

@@ -175,10 +175,10 @@ class SelfContact:
         self.penalty.update_multipliers()
 
     def checkpoint_arrays(self) -> dict:
-        """{"contact_multiplier": the owned multiplier values}."""
+        """{"contact_multiplier": the owned multiplier values, a checkpoint Field}."""
         return self.penalty.checkpoint_arrays()
 
-    def restore_arrays(self, arrays: dict) -> None:
+    def restore_arrays(self, arrays) -> None:
         self.penalty.restore_arrays(arrays)
 
     def positions(self) -> np.ndarray:

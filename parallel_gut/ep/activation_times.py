@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from parallel_gut.ep.model import Electrophysiology
+from parallel_gut.io import checkpoint
 
 
 class ActivationRecorder:
@@ -13,6 +14,7 @@ class ActivationRecorder:
 
     def __init__(self, ep: Electrophysiology, max_crossings: int = 16):
         self.threshold = ep.cfg.activation_threshold
+        self.space = ep.V  # the owned nodes of the EP space are this recorder's rows
         self.crossings = np.full((ep.n_owned, max_crossings), np.nan)
         self.count = np.zeros(ep.n_owned, dtype=np.int64)
         self._t, self._u = None, None
@@ -37,11 +39,20 @@ class ActivationRecorder:
         self._t, self._u = t, us.copy()
 
     def state(self) -> tuple[dict, dict]:
-        return ({"activation_crossings": self.crossings, "activation_count": self.count,
-                 "activation_last_us": self._u}, {"activation_last_t": self._t})
+        """(arrays per owned node of the EP space, as checkpoint Fields; scalars)."""
+        return ({"activation_crossings": checkpoint.on_nodes(self.crossings.copy(), self.space),
+                 "activation_count": checkpoint.on_nodes(self.count.astype(np.float64),
+                                                         self.space),
+                 "activation_last_us": checkpoint.on_nodes(
+                     self._u.copy() if self._u is not None else np.full(len(self.count), np.nan),
+                     self.space)},
+                {"activation_last_t": self._t})
 
-    def restore(self, arrays: dict, meta: dict) -> None:
-        self.crossings = arrays["activation_crossings"].reshape(self.crossings.shape).copy()
-        self.count = arrays["activation_count"].astype(np.int64)
-        self._u = arrays["activation_last_us"].copy()
+    def restore(self, arrays, meta: dict) -> None:
+        """From :meth:`state`'s arrays or a checkpoint read back (io.checkpoint)."""
+        self.crossings = checkpoint.restored(arrays, "activation_crossings", self.space) \
+            .reshape(self.crossings.shape)
+        self.count = checkpoint.restored(arrays, "activation_count", self.space).astype(np.int64)
         self._t = meta["activation_last_t"]
+        self._u = checkpoint.restored(arrays, "activation_last_us", self.space) \
+            if self._t is not None else None

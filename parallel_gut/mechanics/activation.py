@@ -21,6 +21,7 @@ from dolfinx import fem
 
 from parallel_gut import compat
 from parallel_gut.config import MechanicsConfig, PrescribedActivation
+from parallel_gut.io import checkpoint
 
 
 def activation_strains(smc_potential: np.ndarray, cfg) -> tuple[np.ndarray, np.ndarray]:
@@ -112,18 +113,17 @@ class ActivationState:
 
     # Checkpoint
     def checkpoint(self) -> tuple[dict, float]:
-        """(owned accepted strains {"gamma_l", "gamma_c"}, accepted lumen pressure [kPa])."""
+        """(owned accepted strains {"gamma_l", "gamma_c"} as checkpoint Fields on P1,
+        accepted lumen pressure [kPa])."""
         n_p1 = self.P1.dofmap.index_map.size_local
-        return ({"gamma_l": self._gamma_accepted[0][:n_p1].copy(),
-                 "gamma_c": self._gamma_accepted[1][:n_p1].copy()}, float(self._p0_accepted))
+        return ({"gamma_l": checkpoint.on_dofs(self._gamma_accepted[0][:n_p1].copy(), self.P1),
+                 "gamma_c": checkpoint.on_dofs(self._gamma_accepted[1][:n_p1].copy(), self.P1)},
+                float(self._p0_accepted))
 
-    def restore(self, arrays: dict, lumen_pressure_kPa: float) -> None:
-        accepted = []
-        for name in ("gamma_l", "gamma_c"):
-            fn = fem.Function(self.P1)
-            fn.x.array[:len(arrays[name])] = arrays[name]
-            fn.x.scatter_forward()
-            accepted.append(fn.x.array.copy())
+    def restore(self, arrays, lumen_pressure_kPa: float) -> None:
+        """From :meth:`checkpoint`'s arrays or a checkpoint read back (io.checkpoint)."""
+        accepted = [checkpoint.restored(arrays, name, self.P1, ghosts=True)
+                    for name in ("gamma_l", "gamma_c")]
         self._gamma_accepted = tuple(accepted)
         self._gamma_target = tuple(a.copy() for a in accepted)
         self.gamma_l.x.array[:], self.gamma_c.x.array[:] = accepted
