@@ -4,6 +4,20 @@ The :class:`Recorder` owns the probes (point values of u_s, u and p), the XDMF f
 mechanics/contact diagnostics history and their peaks. It reads the models through their
 public outputs and hands the numbers to :class:`parallel_gut.io.output.RunOutput`, the only
 writer; :meth:`results` turns the series into the ``results`` table of ``summary.json``.
+
+Model violations are flagged, never silent (docs/stability.md): at every output the
+diagnostics compare
+
+* the interpenetration of the facing walls, max(-g) over the paired contact points (g < 0:
+  a point has crossed the opposite surface, past the whole d_tol band), with
+  :data:`PENETRATION_TOLERANCE_H` times the contact facet size h -- the accuracy the contact
+  is held to elsewhere (docs/contact.md: penetration <= 1 % of h, the augmented Lagrangian's
+  default tolerance);
+* the incompressibility defect ``volume_defect`` = ||J - 1||_L2 / |Omega|^(1/2) with
+  :data:`VOLUME_DEFECT_BOUND`.
+
+The first output beyond either prints one ``warning:`` line on rank 0; ``results
+["violations"]`` lists each kind once (first time, worst value, tolerance), empty when none.
 """
 from __future__ import annotations
 
@@ -13,6 +27,12 @@ from dolfinx import fem
 from parallel_gut.config import Config
 from parallel_gut.io.probes import PointProbes
 from parallel_gut.post import analysis
+
+#: interpenetration max(-g) beyond this fraction of the contact facet size h is a violation
+PENETRATION_TOLERANCE_H = 0.01
+#: incompressibility defect ||J - 1||_L2 / |Omega|^(1/2) beyond this is a violation (the
+#: coarse default scene peaks at 0.069: docs/stability.md)
+VOLUME_DEFECT_BOUND = 0.1
 
 
 def probe_points_at_s(domain, cfg: Config, s) -> np.ndarray:
@@ -81,6 +101,8 @@ class Recorder:
         self.history, self.series, self.times = [], [], []
         self.peaks = {"peak_displacement_cm": 0.0, "smallest_gap_cm": float("inf"),
                       "peak_contact_pressure_kPa": 0.0}
+        self.violations = {}    # kind -> {first_time_s, worst, tolerance, outputs, message}
+        self._rank = domain.mesh.comm.rank
 
     def _column_names(self):
         for name, _ in self._quantities:
@@ -126,7 +148,41 @@ class Recorder:
                                                      st["max_pressure_kPa"])
         peaks["peak_displacement_cm"] = max(peaks["peak_displacement_cm"],
                                             entry["max_displacement_cm"])
+        self._flag_violations(t, entry, st["h_cm"] if contact is not None else None)
         return entry
+
+    def _flag_violations(self, t: float, entry: dict, h_cm) -> None:
+        """Compare the diagnostics ``entry`` with the stated tolerances (module docstring);
+        the same numbers on every rank (they are reduced), so no communication."""
+        checks = []
+        if h_cm:
+            penetration = entry.get("max_penetration_cm") or 0.0
+            entry["max_penetration_over_h"] = penetration / h_cm
+            checks.append(("interpenetration", penetration / h_cm, PENETRATION_TOLERANCE_H,
+                           f"the facing walls interpenetrate by {penetration:.3g} cm = "
+                           f"{100 * penetration / h_cm:.2g} % of the contact facet size "
+                           f"h = {h_cm:.3g} cm (tolerance {100 * PENETRATION_TOLERANCE_H:g} "
+                           "% of h)"))
+        defect = entry["volume_defect"]
+        checks.append(("volume_loss", defect, VOLUME_DEFECT_BOUND,
+                       f"the incompressibility defect ||J - 1|| / |Omega|^(1/2) is "
+                       f"{defect:.3g} (bound {VOLUME_DEFECT_BOUND:g})"))
+        for kind, value, tolerance, message in checks:
+            if not value > tolerance:
+                continue
+            flag = self.violations.get(kind)
+            if flag is None:
+                self.violations[kind] = {"kind": kind, "first_time_s": float(t),
+                                         "worst": float(value), "worst_time_s": float(t),
+                                         "tolerance": tolerance, "outputs": 1,
+                                         "message": message}
+                if self._rank == 0:
+                    print(f"warning: model violation at t = {t:g} s: {message}; flagged in "
+                          "summary.json results.violations", flush=True)
+            else:
+                flag["outputs"] += 1
+                if value > flag["worst"]:
+                    flag.update(worst=float(value), worst_time_s=float(t), message=message)
 
     def progress_note(self) -> str:
         """max |u| and the smallest gap of the last output, for the progress line."""
@@ -143,7 +199,8 @@ class Recorder:
         """The ``results`` table of summary.json; collective."""
         cfg, ep = self.cfg, self.ep
         results = {"probes": [{"name": n, "point_cm": self.points[i].tolist(),
-                               "s_cm": float(self.s_probes[i])} for i, n in enumerate(self.names)]}
+                               "s_cm": float(self.s_probes[i])} for i, n in enumerate(self.names)],
+                   "violations": list(self.violations.values())}
         if ep is not None:
             us = np.array([v[:, 0] for v in self.series])
             first = nodal_at_probes(ep, self.probes, integrator.activation.times)
@@ -158,11 +215,15 @@ class Recorder:
             results["mechanics"] = {"history": self.history, **self.mechanics.stats(),
                                     "skipped_unchanged_activation": skipped}
             results["peak_displacement_cm"] = self.peaks["peak_displacement_cm"]
+            results["peak_volume_defect"] = max(
+                (h["volume_defect"] for h in self.history), default=0.0)
         if self.contact is not None:
             gap = self.peaks["smallest_gap_cm"]
             results["smallest_gap_cm"] = gap if np.isfinite(gap) else None
             results["peak_contact_pressure_kPa"] = self.peaks["peak_contact_pressure_kPa"]
             results["contact"] = self.contact.stats()
+            results["max_penetration_over_h"] = max(
+                (h.get("max_penetration_over_h", 0.0) for h in self.history), default=0.0)
         return results
 
     def _activation_delay(self, activation) -> float:

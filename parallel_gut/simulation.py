@@ -19,16 +19,18 @@ from __future__ import annotations
 import hashlib
 import json
 import resource
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
 
-from parallel_gut import compat, mesh
+from parallel_gut import compat, guards, mesh
 from parallel_gut.config import Config, to_dict
 from parallel_gut.coupling import StaggeredCoupling
-from parallel_gut.io import checkpoint
+from parallel_gut.failures import Interrupted, NumericalFailure
+from parallel_gut.io import checkpoint, signals
 from parallel_gut.io.output import RunOutput
 from parallel_gut.recorder import Recorder
 from parallel_gut.timing import Timer
@@ -47,6 +49,7 @@ class Simulation:
     integrator: object = None
     mechanics: object = None
     contact: object = None
+    last_good: object = None    # guards.LastGood: the state a failure checkpoint holds
 
 
 def build(cfg: Config, comm=MPI.COMM_WORLD, timer: Timer | None = None) -> Simulation:
@@ -88,10 +91,13 @@ def _self_contact(cfg: Config, domain, spaces, timer):
 
 # --------------------------------------------------------------------------------------------
 # One coupled step
-def advance(sim: Simulation, t: float, t_output: float):
+def advance(sim: Simulation, t: float, t_output: float, stop=None):
     """From ``t`` to the next output time: EP steps, and the mechanics whenever the coupling
-    says it is due. Returns (t_output, the last mechanics StepReport or None)."""
+    says it is due. Returns (t_output, the last mechanics StepReport or None). ``stop``: a
+    collective callable asked after each coupled step short of ``t_output``; when it says
+    True the call returns early, with the time reached in place of t_output."""
     report = None
+    guards.keep_last_good(sim, t)
     while t < t_output - 1e-12:
         t_mech = sim.coupling.next_time(t, t_output)
         # 1. Electrophysiology: PETSc TS (or splitting) up to the next mechanics time.
@@ -100,12 +106,15 @@ def advance(sim: Simulation, t: float, t_output: float):
                 sim.integrator.advance(t_mech)
                 sim.integrator.sync()
                 sim.ep.update_outputs()
+            guards.check_ep(sim, t_mech)
         # 2. Activation from the SMC potential (or prescribed), 3. mechanics (SNES) with
         #    springs and self-contact -- only when the activation moved.
         if sim.mechanics is not None:
             with sim.timer.phase("mechanics"):
                 report = _mechanics_step(sim, t, t_mech) or report
         t = t_mech
+        if stop is not None and t < t_output - 1e-12 and stop():
+            break
     return t, report
 
 
@@ -113,11 +122,11 @@ def _mechanics_step(sim: Simulation, t: float, t_next: float):
     mech = sim.mechanics
     if sim.ep is None:
         mech.set_prescribed_activation(t_next)
-        return mech.solve()
+        return guards.solve_mechanics(sim, t_next)
     if not sim.coupling.mechanics_due(sim.ep.smc_potential.x.array):
         return None
     mech.set_activation(sim.ep.smc_potential, dt=t_next - t)
-    report = mech.solve()
+    report = guards.solve_mechanics(sim, t_next)
     sim.coupling.solved()
     return report
 
@@ -127,43 +136,138 @@ def _mechanics_step(sim: Simulation, t: float, t_next: float):
 def run(sim: Simulation, out_dir, restart: str | None = None) -> dict:
     """Run the built scene to its end time, write its outputs to ``out_dir`` and return the
     summary. ``restart``: a checkpoint directory of an earlier run of the same scene and rank
-    count; the run continues from its time."""
-    cfg, comm, timer, recorder = sim.cfg, sim.comm, sim.timer, sim.recorder
+    count; the run continues from its time (inside the warm-up too), its outputs on the same
+    time grid as the run that wrote it (output times count from the run's original start,
+    carried in the checkpoint as ``output_origin_s``).
+
+    A stop signal (SIGTERM, SIGINT, SIGUSR1: :mod:`parallel_gut.io.signals`) ends the run at
+    the next step boundary all ranks agree on -- after the coupled step it is in, after an
+    output, or between chunks of EP steps in the warm-up --: ``checkpoint/`` of the state
+    there, ``summary.json`` with ``"interrupted": true`` and ``"time_reached_s"``, the output
+    moved into place, and :class:`parallel_gut.failures.Interrupted` raised (exit status 75)."""
+    cfg, comm, timer = sim.cfg, sim.comm, sim.timer
+    has_warmup = sim.ep is not None and cfg.warmup.duration_s > 0
+    origin = cfg.warmup.duration_s if has_warmup else 0.0   # where the output grid starts
     t_start, warmup_info = 0.0, None
     if restart is not None:
         with timer.phase("restart"):
             t_start = restore(restart, sim)
-    elif sim.ep is not None and cfg.warmup.duration_s > 0:
-        with timer.phase("warmup"):
-            warmup_info = warm_up(sim)
-        t_start = cfg.warmup.duration_s
-        sim.integrator.activation.reset()  # activation times of the coupled window only
+        origin = _checkpoint_origin(restart, origin)
+    state = {"t_start": t_start, "warmup": warmup_info}
+    with signals.handled(), RunOutput(out_dir, comm) as output:
+        try:
+            return _run_in(sim, output, restart, origin, state)
+        except signals.StopRequested as stop:
+            t_stop = stop.t
+            summary = _end_interrupted(sim, output, t_stop, origin, state, restart)
+        except NumericalFailure as failure:  # exit 3: checkpoint of the last good state
+            guards.end_failed(sim, output, failure, lambda t: _failed_summary(
+                sim, t, state, restart), lambda folder, s, t: save(
+                folder, s, t, {"output_origin_s": origin}))
+            raise
+    raise Interrupted(t_stop, str(Path(out_dir) / "checkpoint"), summary)
 
-    with RunOutput(out_dir, comm) as output:
-        recorder.open(output)
-        times = output_times(cfg, t_start)
-        t, report = t_start, None
-        if sim.mechanics is not None and sim.ep is None:  # prescribed activation at t_start
-            with timer.phase("mechanics"):
-                report = _mechanics_step(sim, t, t)
+
+def _run_in(sim: Simulation, output: RunOutput, restart, origin: float, state: dict) -> dict:
+    """The body of :func:`run` inside its output directory: warm-up, time loop, end."""
+    cfg, comm, timer, recorder = sim.cfg, sim.comm, sim.timer, sim.recorder
+    t_start = state["t_start"]
+    stop = lambda: signals.stop_requested(comm)  # noqa: E731 -- collective
+    if t_start < origin - 1e-12:     # the EP warm-up: from 0, or continued from a checkpoint
+        with timer.phase("warmup"):
+            if restart is None:
+                state["warmup"] = warm_up(sim)
+            else:
+                advance_ep(sim, origin)
+                state["warmup"] = {"reused": False, "continued_from_s": t_start}
+        state["t_start"] = t_start = origin
+        sim.integrator.activation.reset()  # activation times of the coupled window only
+    if stop():
+        raise signals.StopRequested(t_start)
+
+    recorder.open(output)
+    grid = output_times(cfg, origin)
+    times = grid[grid > t_start + 1e-12]
+    t, report = t_start, None
+    if sim.mechanics is not None and sim.ep is None:  # prescribed activation at t_start
+        with timer.phase("mechanics"):
+            report = _mechanics_step(sim, t, t)
+    if np.any(np.abs(grid - t_start) <= 1e-9 * max(1.0, abs(t_start))):
+        with timer.phase("output"):    # (a restart between output times records none here)
+            recorder.record(output, t, report)
+    for t_next in times:
+        t, report = advance(sim, t, t_next, stop=stop)
+        if t < t_next - 1e-12:           # stopped after a coupled step between outputs
+            raise signals.StopRequested(t)
         with timer.phase("output"):
             recorder.record(output, t, report)
-        for t_next in times[1:]:
-            t, report = advance(sim, t, t_next)
-            with timer.phase("output"):
-                recorder.record(output, t, report)
-            if _checkpoint_due(t, t_start, cfg):
-                with timer.phase("checkpoint"):
-                    save(output.path("checkpoint"), sim, t)
-            steps = sim.integrator.steps if sim.integrator is not None \
-                else sim.mechanics.stats()["steps"]
-            output.progress(t, cfg.time.end_time_s, steps, recorder.progress_note(), t_start)
-        with timer.phase("checkpoint"):
-            save(output.path("checkpoint"), sim, t)
-        summary = _summary(sim, recorder.results(sim.integrator, sim.coupling),
-                           [t_start, t], warmup_info, restart)
-        output.finish(summary)
-        return summary
+        if _checkpoint_due(t, origin, cfg):
+            with timer.phase("checkpoint"):
+                save(output.path("checkpoint"), sim, t, {"output_origin_s": origin})
+        steps = sim.integrator.steps if sim.integrator is not None \
+            else sim.mechanics.stats()["steps"]
+        output.progress(t, cfg.time.end_time_s, steps, recorder.progress_note(), t_start)
+        if t_next < times[-1] and stop():
+            raise signals.StopRequested(t)
+    with timer.phase("checkpoint"):
+        save(output.path("checkpoint"), sim, t, {"output_origin_s": origin})
+    summary = _summary(sim, recorder.results(sim.integrator, sim.coupling),
+                       [t_start, t], state["warmup"], restart)
+    summary.update(interrupted=False, time_reached_s=float(t))
+    output.finish(summary)
+    return summary
+
+
+def _end_interrupted(sim: Simulation, output: RunOutput, t: float, origin: float,
+                     state: dict, restart) -> dict:
+    """The clean ending of a stopped run at ``t``: checkpoint, summary, output in place."""
+    with sim.timer.phase("checkpoint"):
+        save(output.path("checkpoint"), sim, t, {"output_origin_s": origin})
+    results = sim.recorder.results(sim.integrator, sim.coupling) if sim.recorder.times else {}
+    summary = _summary(sim, results, [state["t_start"], t], state["warmup"], restart)
+    summary.update(interrupted=True, time_reached_s=float(t), signal=signals.stop_signal())
+    output.finish(summary)
+    return summary
+
+
+def _failed_summary(sim: Simulation, t, state: dict, restart) -> dict:
+    """The summary of a run stopped by a NumericalFailure; ``t``: the last good time."""
+    results = sim.recorder.results(sim.integrator, sim.coupling) if sim.recorder.times else {}
+    t = state["t_start"] if t is None else t
+    summary = _summary(sim, results, [state["t_start"], t], state["warmup"], restart)
+    summary.update(interrupted=False, time_reached_s=float(t))
+    return summary
+
+
+def _checkpoint_origin(folder, default: float) -> float:
+    """Where the output-time grid of the run that wrote the checkpoint ``folder`` starts
+    (its meta key ``output_origin_s``; ``default`` for a checkpoint without one)."""
+    try:
+        meta = json.loads((checkpoint.find(folder)[0] / "meta.json").read_text())
+    except (OSError, ValueError, checkpoint.CheckpointError):
+        return default
+    return float(meta.get("output_origin_s", default))
+
+
+#: EP steps between two stop checks of the warm-up (EP alone, no outputs)
+WARMUP_CHUNK_STEPS = 50
+
+
+def advance_ep(sim: Simulation, t_end: float) -> None:
+    """The EP alone (the warm-up) to ``t_end``, in chunks of :data:`WARMUP_CHUNK_STEPS` steps
+    of ``ep.dt_s`` (fixed chunk ends k * chunk, so a run continued from a chunk end steps
+    alike) with a stop check between them; raises :class:`signals.StopRequested` at the end
+    of a chunk when the ranks agreed to stop; ``ep.state`` holds the state reached.
+    Collective."""
+    integrator = sim.integrator
+    chunk = WARMUP_CHUNK_STEPS * sim.cfg.ep.dt_s
+    while integrator.t < t_end - 1e-12:
+        k = np.floor(integrator.t / chunk + 1e-9) + 1
+        integrator.advance(min(k * chunk, t_end))
+        if integrator.t < t_end - 1e-12 and signals.stop_requested(sim.comm):
+            integrator.sync()
+            raise signals.StopRequested(integrator.t)
+    integrator.sync()
 
 
 def run_scene(cfg: Config, out_dir, comm=MPI.COMM_WORLD, restart: str | None = None) -> dict:
@@ -211,39 +315,62 @@ def _summary(sim: Simulation, results: dict, window, warmup_info, restart) -> di
 
 # --------------------------------------------------------------------------------------------
 # Warm-up and checkpoints: each component checkpoints its own state; this only aggregates.
-def _warmup_folder(cfg: Config, comm) -> Path:
-    """Where the EP warm-up of this mesh, EP configuration, duration and rank count lives."""
-    key = {"geometry": to_dict(cfg.geometry), "ep": to_dict(cfg.ep),
-           "duration_s": cfg.warmup.duration_s, "ranks": comm.size,
-           "mesh": mesh.mesh_key(cfg.geometry)}
+def _warmup_key(cfg: Config) -> dict:
+    return {"geometry": to_dict(cfg.geometry), "ep": to_dict(cfg.ep),
+            "duration_s": cfg.warmup.duration_s, "mesh": mesh.mesh_key(cfg.geometry)}
+
+
+def _warmup_folder(cfg: Config, ranks: int | None = None) -> Path:
+    """Where the EP warm-up of this mesh, EP configuration and duration lives (any rank count
+    reads it: checkpoints are partition independent). ``ranks``: the folder of earlier
+    versions, one per rank count (format 1, read on that rank count only)."""
+    key = _warmup_key(cfg)
+    if ranks is not None:
+        key["ranks"] = ranks
     digest = hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
     return mesh.mesh_dir().parent / "checkpoints" / f"warmup-{digest}"
 
 
 def warm_up(sim: Simulation) -> dict:
     """EP alone from 0 to ``warmup.duration_s``: loaded from its checkpoint if one exists
-    for the same mesh, EP parameters, duration and rank count, else computed and stored."""
+    for the same mesh, EP parameters and duration (written on any rank count), else computed
+    and stored."""
     cfg, comm, integrator = sim.cfg, sim.comm, sim.integrator
-    folder = _warmup_folder(cfg, comm)
-    mark = checkpoint.fingerprint(comm, sim.domain.mesh.geometry.x)
-    if cfg.warmup.reuse and (folder / "meta.json").exists():
-        arrays, meta = checkpoint.load(folder, comm)
-        if meta.get("fingerprint") == mark:      # same mesh numbering and partition
-            integrator.restore(arrays, meta)
+    folder = _warmup_folder(cfg)
+    if cfg.warmup.reuse:
+        for candidate in (folder, _warmup_folder(cfg, ranks=comm.size)):
+            try:
+                stored = checkpoint.reader(candidate, comm, sim.domain.mesh)
+            except checkpoint.CheckpointError:   # none, another mesh, another partition
+                continue
+            integrator.restore(stored, stored.meta)
+            if candidate != folder:              # an earlier version's: store it anew
+                arrays, meta = integrator.checkpoint()
+                checkpoint.save(folder, comm, arrays, meta, mesh=sim.domain.mesh)
             return {"reused": True, "folder": str(folder)}
-    integrator.advance(cfg.warmup.duration_s)
+    advance_ep(sim, cfg.warmup.duration_s)   # in chunks, stop checks between them
     integrator.sync()
     if cfg.warmup.reuse:
         arrays, meta = integrator.checkpoint()
-        checkpoint.save(folder, comm, arrays, {**meta, "fingerprint": mark})
+        try:
+            checkpoint.save(folder, comm, arrays, meta, mesh=sim.domain.mesh)
+        except checkpoint.CheckpointError as err:   # a cache: the run goes on without it
+            if comm.rank == 0:
+                print(f"note: EP warm-up not stored: {err}", file=sys.stderr, flush=True)
     return {"reused": False, "folder": str(folder), "steps": integrator.steps}
 
 
-def save(folder, sim: Simulation, t: float) -> None:
-    """The whole state of the loop: EP, mechanics (with its contact), coupling."""
-    arrays, meta = sim.coupling.checkpoint()
-    meta = {"t": float(t), **meta,
-            "fingerprint": checkpoint.fingerprint(sim.comm, sim.domain.mesh.geometry.x)}
+def _drive_space(sim: Simulation):
+    """The space of the potential the coupling compares (None without EP)."""
+    return sim.ep.smc_potential.function_space if sim.ep is not None else None
+
+
+def save(folder, sim: Simulation, t: float, extra_meta: dict | None = None) -> None:
+    """The whole state of the loop: EP, mechanics (with its contact), coupling; keyed by the
+    mesh's input numbering, so that it restarts on any rank count (io/checkpoint.py).
+    ``extra_meta``: keys of the run passed through to meta.json (``output_origin_s``)."""
+    arrays, meta = sim.coupling.checkpoint(_drive_space(sim))
+    meta = {**(extra_meta or {}), "t": float(t), "scene": sim.cfg.scene.name, **meta}
     if sim.integrator is not None:
         a, m = sim.integrator.checkpoint()
         arrays.update(a)
@@ -252,20 +379,17 @@ def save(folder, sim: Simulation, t: float) -> None:
         a, m = sim.mechanics.checkpoint()
         arrays.update({f"mech_{k}": v for k, v in a.items()})
         meta["mechanics"] = m
-    checkpoint.save(folder, sim.comm, arrays, meta)
+    checkpoint.save(folder, sim.comm, arrays, meta, mesh=sim.domain.mesh)
 
 
 def restore(folder, sim: Simulation) -> float:
-    """Load a checkpoint of :func:`save` into the built models; returns its time."""
-    arrays, meta = checkpoint.load(folder, sim.comm)
-    if meta.get("fingerprint") != checkpoint.fingerprint(sim.comm, sim.domain.mesh.geometry.x):
-        raise checkpoint.CheckpointError(
-            f"{folder}: written for another mesh or partition (different scene settings, "
-            "mesh cache or stack); restart with the settings and rank count that wrote it")
+    """Load a checkpoint of :func:`save` (written on any rank count; refused for another mesh
+    or scene) into the built models; returns its time."""
+    stored = checkpoint.reader(folder, sim.comm, sim.domain.mesh, scene=sim.cfg.scene.name)
+    meta = stored.meta
     if sim.integrator is not None:
-        sim.integrator.restore(arrays, meta["ep"])
+        sim.integrator.restore(stored, meta["ep"])
     if sim.mechanics is not None:
-        sim.mechanics.restore({k[5:]: v for k, v in arrays.items() if k.startswith("mech_")},
-                              meta["mechanics"])
-    sim.coupling.restore(arrays, meta)
+        sim.mechanics.restore(stored.sub("mech_"), meta["mechanics"])
+    sim.coupling.restore(stored, meta, _drive_space(sim))
     return float(meta["t"])

@@ -15,6 +15,7 @@ BENCHMARKS = {
     "hertz": "hertz",
     "contact-search": "contact_search",
     "coupling-multirate": "coupling_multirate",
+    "stability": "stability",
 }
 
 

@@ -20,16 +20,79 @@ so the command line wins. Integration time is the phase ``ep.advance`` of a
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from parallel_gut.ep.activation_times import ActivationRecorder
-from parallel_gut.ep.model import Electrophysiology
+from parallel_gut.ep.model import FIELDS, Electrophysiology
+from parallel_gut.io import checkpoint
+from parallel_gut.failures import NumericalFailure
 from parallel_gut.solvers import options
 from parallel_gut.timing import Timer
 
 EXPLICIT_TS_TYPES = {"euler", "rk", "ssp", "mprk"}
 PHASE = "ep.advance"
+
+#: |h lambda| at which classical RK4 stops being stable on the negative real axis
+RK4_REAL_LIMIT = 2.785
+#: |h lambda| at which the explicit part of ARKIMEX (2 stages) stops being stable
+ERK2_REAL_LIMIT = 2.0
+#: fraction of the RK4 limit a reaction (sub-)step may use: margin for the state changing
+#: within the step and for the bound's estimate. At the default dt (0.1 s, half-steps of
+#: 0.05 s) h * rho stays below 0.7 in the scenes measured (docs/stability.md), far from this.
+REACTION_SAFETY = 0.5
+#: most sub-steps of one reaction half-step before the step is given up as non-finite
+MAX_REACTION_SUBSTEPS = 1024
+
+
+def jacobian_norm_bound(ep: Electrophysiology, U: np.ndarray) -> float:
+    """An upper bound of max over the nodes of || dR/dU ||_inf (the largest row sum of
+    |ep.reaction_jacobian(U)|) from the ranges of u_s and u_i alone, in closed form: only the
+    diagonal entries k u (u - a)(1 - u)' + c of the two potentials depend on the state, and
+    a parabola's modulus over an interval peaks at an end or at the vertex. About 30 times
+    cheaper than evaluating the Jacobian at every node (tests/test_stability.py checks the
+    bound against reaction_jacobian)."""
+    if not len(U):
+        return 0.0
+    cfg, smc, icc = ep.cfg, ep.cfg.smc, ep.cfg.icc
+
+    def peak(layer, u, c):
+        lo, hi = float(np.min(u)), float(np.max(u))
+        vertex = (1.0 + layer.a) / 3.0
+        points = [lo, hi] + ([vertex] if lo < vertex < hi else [])
+        return max(abs(layer.k * (-3 * v * v + 2 * (1 + layer.a) * v - layer.a) + c)
+                   for v in points)
+
+    rows = [peak(smc, U[:, 0], ep.c_s) + 1.0 + abs(ep.c_s),
+            cfg.eps_smc * (abs(smc.lam) + 1.0),
+            abs(ep.c_i) + peak(icc, U[:, 2], -ep.c_i) + 1.0,
+            float(np.max(ep.eps_icc, initial=0.0)) * (abs(icc.lam) + 1.0)]
+    return max(rows)
+
+
+def reaction_stiffness(ep: Electrophysiology, U: np.ndarray, comm) -> tuple[float, int]:
+    """(rho, non-finite count) over all ranks: rho bounds the infinity norm of dR/dU at the
+    owned states U (n, 4) (:func:`jacobian_norm_bound`), hence the reaction's spectral
+    radius (Gershgorin), so that an explicit step h is stable where h * rho stays within its
+    real-axis limit; and the number of NaN/Inf values of U. One Allreduce."""
+    bad = np.count_nonzero(~np.isfinite(U))
+    rho = jacobian_norm_bound(ep, U) if not bad else 0.0
+    local = np.array([rho, float(bad)])
+    total = np.empty_like(local)
+    comm.Allreduce(local, total, op=MPI.MAX)
+    return float(total[0]), int(total[1])
+
+
+def _first_nonfinite_field(comm, U: np.ndarray, default: str = FIELDS[0]) -> str:
+    """The first EP field with a NaN/Inf on any rank (``default`` if none); collective."""
+    local = np.array([np.count_nonzero(~np.isfinite(U[:, i])) for i in range(U.shape[1])])
+    total = np.empty_like(local)
+    comm.Allreduce(local, total, op=MPI.SUM)
+    bad = np.flatnonzero(total)
+    return FIELDS[bad[0]] if len(bad) else default
 
 
 class _Integrator:
@@ -59,14 +122,16 @@ class _Integrator:
         self.ep.set_state(self.ep.owned(self.x))
 
     def checkpoint(self) -> tuple[dict, dict]:
-        """(owned arrays, scalars) that :meth:`restore` needs to continue exactly."""
+        """(owned arrays as checkpoint Fields on the EP space, scalars) that :meth:`restore`
+        needs to continue exactly, on this partition or another."""
         arrays, meta = self.activation.state()
-        arrays = {**arrays, "ep_state": self.x.array_r.copy()}
+        arrays = {**arrays, "ep_state": checkpoint.on_dofs(self.x.array_r.copy(), self.ep.V)}
         meta = {**meta, "t": self.t, "steps": self.steps, "dt": self._current_dt()}
         return arrays, meta
 
-    def restore(self, arrays: dict, meta: dict) -> None:
-        self.x.array[:] = arrays["ep_state"]
+    def restore(self, arrays, meta: dict) -> None:
+        """From :meth:`checkpoint`'s arrays or a checkpoint read back (io.checkpoint)."""
+        self.x.array[:] = checkpoint.restored(arrays, "ep_state", self.ep.V)
         self.activation.restore(arrays, meta)
         self.steps = meta["steps"]
         self._set_time(meta["t"], meta["dt"])
@@ -216,15 +281,35 @@ class TSIntegrator(_Integrator):
         self.ts.setTimeStep(dt)
 
     def _advance_to(self, t_end: float) -> None:
+        comm = self.ep.domain.comm
+        if self.ts_type == PETSc.TS.Type.ARKIMEX and not self.adaptive:
+            # The reaction is explicit: refuse a fixed step beyond its stability limit.
+            rho, bad = reaction_stiffness(self.ep, self.ep.owned(self.x), comm)
+            if not bad and self.dt * rho > ERK2_REAL_LIMIT:
+                raise NumericalFailure(
+                    f"ep: the explicit reaction of ARKIMEX cannot be stable at the fixed step "
+                    f"dt = {self.dt:g} s: its limit at t = {self.t:g} s is about "
+                    f"{ERK2_REAL_LIMIT / rho:.3g} s (2/|lambda|, |lambda| <= {rho:.3g} 1/s); "
+                    "use a smaller ep.dt_s, the adaptive step or ep.scheme = 'strang'",
+                    step="ep", time_s=self.t, quantity="ep.dt_s")
         self.ts.setMaxTime(t_end)
-        self.ts.solve(self.x)
+        try:
+            self.ts.solve(self.x)
+        except PETSc.Error as err:
+            raise NumericalFailure(
+                f"ep: PETSc TS failed between t = {self.t:g} and {t_end:g} s "
+                f"(PETSc error {err.ierr}); state: {_state_note(self.ep, self.x, comm)}",
+                step="ep", time_s=self.ts.getTime(),
+                quantity=_first_nonfinite_field(comm, self.ep.owned(self.x))) from None
         if not self.adaptive:
             # MATCHSTEP shortens the last step to land on t_end and keeps it: restore.
             self.ts.setTimeStep(self.dt)
         reason = self.ts.getConvergedReason()
         if reason < 0:
-            raise RuntimeError(f"EP time integration failed at t = {self.ts.getTime():.4g} s "
-                               f"(TS converged reason {reason})")
+            raise NumericalFailure(
+                f"ep: time integration failed at t = {self.ts.getTime():.4g} s "
+                f"(TS converged reason {reason})", step="ep", time_s=self.ts.getTime(),
+                quantity=_first_nonfinite_field(comm, self.ep.owned(self.x)))
         self.t = self.ts.getTime()
 
     def stats(self) -> dict:
@@ -253,6 +338,12 @@ class StrangIntegrator(_Integrator):
         ts.setFromOptions()
         self.diffusion_ts_type = ts.getType()
         self.linear_its = 0
+        #: reaction half-steps that had to be sub-stepped for stability, the most sub-steps
+        #: one of them took, and the largest stiffness rho seen (see reaction_stiffness)
+        self.shortened_steps = 0
+        self.max_substeps = 1
+        self.max_stiffness = 0.0
+        self._stiffness_at = None   # (t, rho) of the state the last step ended with
 
     def _react(self, t, U, h):
         R = self.ep.reaction
@@ -262,19 +353,84 @@ class StrangIntegrator(_Integrator):
         k4 = R(t + h, U + h * k3)
         return U + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
 
+    def _react_stable(self, t, U0, h, rho0):
+        """RK4 over ``h`` in as many equal sub-steps n as keep h/n * rho within
+        REACTION_SAFETY * RK4_REAL_LIMIT, rho the stiffness at the start (``rho0``) and at the
+        end of the step (inspected after it, one Allreduce: a step that ends stiffer or
+        non-finite is redone with more sub-steps). n = 1 is the plain RK4 step, bit for bit.
+        Returns (U, rho at the end)."""
+        comm = self.ep.domain.comm
+        limit = REACTION_SAFETY * RK4_REAL_LIMIT
+        n = max(1, math.ceil(h * rho0 / limit))
+        U = U0
+        while True:
+            if n > MAX_REACTION_SUBSTEPS:
+                field = _first_nonfinite_field(comm, U, default="reaction stiffness")
+                why = f"non-finite {field}" if field in FIELDS else "still too stiff"
+                raise NumericalFailure(
+                    f"ep: the explicit (RK4) reaction step h = {h:g} s from t = {t:g} s cannot "
+                    f"be made stable ({why} with {MAX_REACTION_SUBSTEPS} sub-steps; "
+                    f"stability limit about "
+                    f"{RK4_REAL_LIMIT / max(rho0, 1e-300):.3g} s = 2.785/|lambda| at the start, "
+                    f"|lambda| <= {rho0:.3g} 1/s); end state: {_state_note(self.ep, U, comm)}",
+                    step="ep", time_s=t + h, quantity=field)
+            if n == 1:
+                U = self._react(t, U0, h)
+            else:
+                U, sub = U0, h / n
+                for i in range(n):
+                    U = self._react(t + i * sub, U, sub)
+            rho, bad = reaction_stiffness(self.ep, U, comm)
+            if not bad and h / n * rho <= limit:
+                break
+            n = 4 * n if bad else max(2 * n, math.ceil(h * max(rho, rho0) / limit))
+        if n > 1:
+            self.shortened_steps += 1
+            self.max_substeps = max(self.max_substeps, n)
+        self.max_stiffness = max(self.max_stiffness, rho0, rho)
+        return U, rho
+
+    def _start_stiffness(self) -> float:
+        """The stiffness of the current state: remembered from the end of the last step, or
+        inspected (a restored state); a non-finite state is a NumericalFailure."""
+        if self._stiffness_at is not None and self._stiffness_at[0] == self.t:
+            return self._stiffness_at[1]
+        comm = self.ep.domain.comm
+        U = self.ep.owned(self.x)
+        rho, bad = reaction_stiffness(self.ep, U, comm)
+        if bad:
+            field = _first_nonfinite_field(comm, U)
+            raise NumericalFailure(f"non-finite {field} in the EP state at t = {self.t:g} s",
+                                   step="ep", time_s=self.t, quantity=field)
+        return rho
+
     def step(self, dt: float) -> None:
         ep = self.ep
-        self.x.array[:] = self._react(self.t, ep.owned(self.x).copy(), 0.5 * dt).ravel()
+        comm = ep.domain.comm
+        U, rho = self._react_stable(self.t, ep.owned(self.x).copy(), 0.5 * dt,
+                                    self._start_stiffness())
+        self.x.array[:] = U.ravel()
         self.ts.setTime(self.t)
         self.ts.setTimeStep(dt)
         self.ts.setMaxTime(self.t + dt)
         self.ts.setStepNumber(0)
-        self.ts.solve(self.x)
+        try:
+            self.ts.solve(self.x)
+        except PETSc.Error as err:
+            raise NumericalFailure(
+                f"ep: the diffusion step from t = {self.t:g} s failed (PETSc error {err.ierr}); "
+                f"state: {_state_note(ep, self.x, comm)}", step="ep", time_s=self.t + dt,
+                quantity=_first_nonfinite_field(comm, ep.owned(self.x))) from None
         if self.ts.getConvergedReason() < 0:
-            raise RuntimeError(f"EP diffusion step failed at t = {self.t:.4g} s")
+            raise NumericalFailure(
+                f"ep: the diffusion step from t = {self.t:g} s failed (TS converged reason "
+                f"{self.ts.getConvergedReason()})", step="ep", time_s=self.t + dt,
+                quantity=_first_nonfinite_field(comm, ep.owned(self.x)))
         self.linear_its += self.ts.getKSPIterations()
-        self.x.array[:] = self._react(self.t + 0.5 * dt, ep.owned(self.x).copy(), 0.5 * dt).ravel()
+        U, rho = self._react_stable(self.t + 0.5 * dt, ep.owned(self.x).copy(), 0.5 * dt, rho)
+        self.x.array[:] = U.ravel()
         self.t += dt
+        self._stiffness_at = (self.t, rho)
         self._post_step(self.t)
 
     def _advance_to(self, t_end: float) -> None:
@@ -286,7 +442,30 @@ class StrangIntegrator(_Integrator):
     def stats(self) -> dict:
         return {"scheme": "strang", "diffusion_ts_type": self.diffusion_ts_type,
                 "steps": self.steps, "rejected": 0, "nonlinear_its": 0,
-                "linear_its": self.linear_its, "wall_s": self.wall_s}
+                "linear_its": self.linear_its, "wall_s": self.wall_s,
+                "reaction": self.reaction_stats()}
+
+    def reaction_stats(self) -> dict:
+        """The explicit reaction's stability: half-steps sub-stepped (an EP step the
+        integrator had to shorten), the most sub-steps, the largest stiffness rho seen and
+        the EP dt at which a plain RK4 half-step would reach the stability limit there."""
+        rho = self.max_stiffness
+        return {"shortened_steps": self.shortened_steps, "max_substeps": self.max_substeps,
+                "max_stiffness_1_s": rho,
+                "rk4_dt_limit_s": 2.0 * RK4_REAL_LIMIT / rho if rho > 0 else None,
+                "substep_above_dt_s": 2.0 * REACTION_SAFETY * RK4_REAL_LIMIT / rho
+                if rho > 0 else None}
+
+
+def _state_note(ep: Electrophysiology, x, comm) -> str:
+    """'max |u_s| = ..., N non-finite values' of a state (collective)."""
+    U = ep.owned(x)
+    finite = np.isfinite(U)
+    local = np.array([np.max(np.abs(np.where(finite, U, 0.0)), initial=0.0),
+                      float(np.count_nonzero(~finite))])
+    total = np.empty_like(local)
+    comm.Allreduce(local, total, op=MPI.MAX)
+    return f"max |U| = {total[0]:.3g}, non-finite values on some rank: {int(total[1])}"
 
 
 def make_integrator(ep: Electrophysiology, timer: Timer | None = None):

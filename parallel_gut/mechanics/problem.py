@@ -40,6 +40,8 @@ from mpi4py import MPI
 from parallel_gut import compat
 from parallel_gut.config import MechanicsConfig
 from parallel_gut.contact.loop import ContactLoop, LoopResult, snes_hooks
+from parallel_gut.failures import NumericalFailure
+from parallel_gut.io import checkpoint
 from parallel_gut.mechanics import boundary_conditions as bc
 from parallel_gut.mechanics import fibres as fibre_fields
 from parallel_gut.mechanics import forms as mechanics_forms
@@ -54,8 +56,15 @@ SOLVE_PHASE = "mechanics.solve"
 COUNTERS = ("steps", "increments", "cutbacks", "newton_its", "krylov_its")
 
 
-class MechanicsDivergence(RuntimeError):
-    """A mechanics step failed after the allowed cut-backs."""
+class MechanicsDivergence(NumericalFailure):
+    """A mechanics step failed after the allowed cut-backs: a :class:`NumericalFailure` of
+    the step ``mechanics``; the time is the caller's (:func:`parallel_gut.guards.solve_mechanics`
+    sets it), the quantity the last SNES reason."""
+
+    def __init__(self, message: str, *, reason: str = "", time_s: float = float("nan")):
+        super().__init__(message, step="mechanics", time_s=time_s,
+                         quantity=f"Newton convergence ({reason})" if reason
+                         else "Newton convergence")
 
 
 @dataclass
@@ -184,7 +193,8 @@ class Mechanics:
             if not result.solved:
                 raise MechanicsDivergence(
                     f"mechanics: Newton failed in contact outer iteration "
-                    f"{result.outer_iterations}: {reason_name(result.last.reason)}")
+                    f"{result.outer_iterations}: {reason_name(result.last.reason)}",
+                    reason=reason_name(result.last.reason))
             self._sync()
         report.newton_its, report.krylov_its = result.newton_its, result.krylov_its
         report.pairing_rounds = result.pairing_rounds
@@ -219,7 +229,8 @@ class Mechanics:
                 self._sync()
                 raise MechanicsDivergence(
                     f"mechanics: no convergence after {inc.max_cutbacks} cut-backs; reached "
-                    f"{done:.4g} of the step. SNES: " + "; ".join(report.failures))
+                    f"{done:.4g} of the step. SNES: " + "; ".join(report.failures),
+                    reason=reason_name(last.reason))
             step *= 0.5
 
     def _count(self, report: StepReport) -> None:
@@ -267,16 +278,17 @@ class Mechanics:
     def checkpoint(self) -> tuple[dict, dict]:
         """(owned arrays, scalars) that :meth:`restore` needs to continue exactly: the
         state, the accepted activation and lumen pressure, the contact's own state."""
-        arrays = {"state": self.state.x.array[:self.spaces.n_owned].copy()}
+        arrays = {"state": checkpoint.on_dofs(self.state.x.array[:self.spaces.n_owned].copy(),
+                                              self.spaces.W)}
         gammas, lumen_pressure = self.activation.checkpoint()
         arrays.update(gammas)
         if self.contact is not None:
             arrays.update(self.contact.checkpoint_arrays())
         return arrays, {"lumen_pressure_kPa": lumen_pressure, "totals": self.totals}
 
-    def restore(self, arrays: dict, meta: dict) -> None:
-        self.state.x.array[:self.spaces.n_owned] = arrays["state"]
-        self.state.x.scatter_forward()
+    def restore(self, arrays, meta: dict) -> None:
+        """From :meth:`checkpoint`'s arrays or a checkpoint read back (io.checkpoint)."""
+        self.state.x.array[:] = checkpoint.restored(arrays, "state", self.spaces.W, ghosts=True)
         self.activation.restore(arrays, meta["lumen_pressure_kPa"])
         if self.contact is not None:
             self.contact.restore_arrays(arrays)
