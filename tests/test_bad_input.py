@@ -257,7 +257,9 @@ def _run_with_file_size_limit(args, cwd, limit: int, ranks: int = 1):
     for key in list(env):
         if key.startswith(("OMPI_COMM_WORLD", "PMIX_", "OMPI_MCA_orte", "PMI_")):
             env.pop(key)
-    env.update(PMIX_MCA_gds="hash", OMPI_MCA_btl="self,tcp")
+    # TCP over loopback only: OpenMPI 5 (Debian 13) excludes 127.0.0.1 from TCP by default,
+    # and a chroot may have no other interface.
+    env.update(PMIX_MCA_gds="hash", OMPI_MCA_btl="self,tcp", OMPI_MCA_btl_tcp_if_include="lo")
     cmd = [sys.executable, "-m", "parallel_gut", *args]
     if ranks > 1:
         cmd = ["mpirun", "-n", str(ranks), *cmd]
