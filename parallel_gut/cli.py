@@ -130,7 +130,9 @@ def main(argv: list[str] | None = None) -> int:
 def _main(ours: list[str], comm) -> int:
     verbose = any(a in ("-v", "--verbose") for a in ours)
     ours = [a for a in ours if a not in ("-v", "--verbose")]
-    if not verbose:
+    if verbose:  # the compiler's records go to the root logger, which may have no handler
+        logging.basicConfig(level=logging.INFO, stream=sys.__stderr__)
+    else:
         logging.getLogger().addFilter(_QuietCompiler(comm.rank))
     commands = {"run", "scenes", "bench", "report", "results", "-h", "--help"}
     if not ours or ours[0] not in commands:

@@ -119,4 +119,8 @@ def test_form_compiler_log_is_quiet_unless_verbose(tmp_path):
         outputs[name] = result.stdout + result.stderr
     quiet, verbose = outputs["quiet"], outputs["verbose"]
     assert quiet.count("compiling forms") == 1 and "INFO" not in quiet and "gcc" not in quiet
-    assert "libffcx_" in verbose and "compiling forms" not in verbose
+    assert "compiling forms" not in verbose
+    from parallel_gut import compat
+    if compat.versions()["dolfinx"].startswith("0.5"):
+        # dolfinx 0.5's setuptools logs every gcc call; on 0.9 the build logs nothing at INFO
+        assert "libffcx_" in verbose
