@@ -335,13 +335,13 @@ def _figure(runs: list[dict]):
     for y, sweep in enumerate(rows):
         key = SWEEP_AXIS[sweep]
         pts = [r for r in runs if r["sweep"] == sweep] + ([default] if default else [])
-        for r in pts:
+        for i, r in enumerate(pts):
             x = r[key] / DEFAULTS[key]
             ax.scatter(x, y, s=90, color=COLOURS.get(r["outcome"], "tab:red"),
                        edgecolor="k", zorder=3)
-            if r is not default:
-                ax.annotate(f"{r[key]:g}", (x, y), textcoords="offset points", xytext=(0, 8),
-                            ha="center", fontsize=7)
+            if r is not default:   # labels alternate above and below: close points
+                ax.annotate(f"{r[key]:g}", (x, y), textcoords="offset points",
+                            xytext=(0, 8 if i % 2 == 0 else -15), ha="center", fontsize=7)
     # the on/off switches as extra rows
     extra = [("augmented_lagrangian", lambda r: r["augmented_lagrangian"], "AL on"),
              ("linear_solver", lambda r: r["linear_solver"] == "direct", "direct LU")]
