@@ -107,7 +107,7 @@ def test_one_and_two_ranks_give_the_same_hertz_solution():
                                 "hertz.steps=2", "contact.update=step"])
     serial = hertz.simulate(cfg, MPI.COMM_SELF)
     parallel = hertz.simulate(cfg, MPI.COMM_WORLD)
-    for key in ("load", "p0_kPa", "a_cm", "max_penetration_over_h"):
+    for key in ("load", "p0_MPa", "a_cm", "max_penetration_over_h"):
         assert parallel[key] == pytest.approx(serial[key], rel=1e-8, abs=1e-12), key
     for a, b in zip(serial["steps"], parallel["steps"]):
         assert b["foundation_uy_cm"] == pytest.approx(a["foundation_uy_cm"], rel=1e-8, abs=1e-12)

@@ -29,7 +29,7 @@ def _summary(method, h, r):
             "a_rel_error": r["a_rel_error"], "a_error_over_h": r["a_error_over_h"],
             "max_penetration_over_h": r["max_penetration_over_h"],
             "force_imbalance": r["force_imbalance"],
-            "load": r["load"], "p0_kPa": r["p0_kPa"], "p0_hertz_kPa": r["hertz"]["p0_kPa"],
+            "load": r["load"], "p0_MPa": r["p0_MPa"], "p0_hertz_MPa": r["hertz"]["p0_MPa"],
             "a_cm": r["a_cm"], "a_hertz_cm": r["hertz"]["a_cm"],
             "newton_its": sum(s["newton_its"] for s in r["steps"]),
             "converged": all(s["converged"] for s in r["steps"]),
@@ -95,7 +95,7 @@ def _figure(runs, finest):
     """p(x) at the finest mesh, errors against h, the foundation displacement curve."""
     fig, axes = pyplot().subplots(1, 3, figsize=(15, 4.2))
     r = finest["augmented_lagrangian"]
-    a, p0 = r["hertz"]["a_cm"], r["hertz"]["p0_kPa"]
+    a, p0 = r["hertz"]["a_cm"], r["hertz"]["p0_MPa"]
     xs = np.linspace(-1.3 * a, 1.3 * a, 400)
     ax = axes[0]
     ax.plot(xs, hertz.hertz_pressure(xs, a, p0), "k-", label="Hertz at the measured load")
@@ -104,7 +104,7 @@ def _figure(runs, finest):
         near = np.abs(t[:, 0]) < 1.3 * a
         ax.plot(t[near, 0], t[near, 4], style, ms=3, label=f"{method} (foundation nodes)")
     ax.set_xlabel("x [cm]")
-    ax.set_ylabel("contact pressure [kPa]")
+    ax.set_ylabel("contact pressure [MPa]")
     ax.set_title(f"h = {r['h_cm']:g} cm")
     ax.legend(fontsize=7)
     ax = axes[1]

@@ -247,8 +247,12 @@ def validate(cfg: Config) -> None:
             raise ConfigError("geometry.tube.limb_spacing_cm: must exceed 2 x outer_radius_cm "
                               "(the limbs would overlap)")
     for i, zone in enumerate(cfg.geometry.zones):
-        if zone.s_end_cm <= zone.s_start_cm:
+        if zone.limb and zone.y_end_cm <= zone.y_start_cm:
+            raise ConfigError(f"geometry.zones[{i}]: y_end_cm must exceed y_start_cm")
+        if not zone.limb and zone.s_end_cm <= zone.s_start_cm:
             raise ConfigError(f"geometry.zones[{i}]: s_end_cm must exceed s_start_cm")
+        if zone.facing and not zone.limb:
+            raise ConfigError(f"geometry.zones[{i}]: facing = true needs limb = 'A' or 'B'")
     for key, value in cfg.ep.diffusivity_factor.items():
         if key not in ZONE_KINDS[1:]:
             raise ConfigError(f"ep.diffusivity_factor.{key}: unknown zone kind "
@@ -399,10 +403,11 @@ def estimate_cells(cfg: Config) -> float:
     integrals above (low estimates)."""
     if "hertz" in cfg.scene.physics:
         return HERTZ_CELLS_PER_UNIT * _hertz_size_integral(cfg.hertz)
+    refined = 8.0 ** cfg.geometry.refinements      # mesh/refine.py: x8 cells each
     if cfg.geometry.kind == "slab":
         slab = cfg.geometry.slab
-        return 6.0 * slab.cells_along * slab.cells_across**2
-    return TUBE_CELLS_PER_UNIT * _tube_size_integral(cfg.geometry.tube)
+        return refined * 6.0 * slab.cells_along * slab.cells_across**2
+    return refined * TUBE_CELLS_PER_UNIT * _tube_size_integral(cfg.geometry.tube)
 
 
 def mesh_keys(cfg: Config) -> list[str]:
@@ -411,9 +416,10 @@ def mesh_keys(cfg: Config) -> list[str]:
         return ["hertz.mesh_size_contact_cm", "hertz.mesh_size_far_cm",
                 "hertz.refine_radius_cm"]
     if cfg.geometry.kind == "slab":
-        return ["geometry.slab.cells_along", "geometry.slab.cells_across"]
+        return ["geometry.slab.cells_along", "geometry.slab.cells_across",
+                "geometry.refinements"]
     return ["geometry.tube.mesh_size_cm", "geometry.tube.contact_mesh_size_cm",
-            "geometry.tube.limb_length_cm"]
+            "geometry.tube.limb_length_cm", "geometry.refinements"]
 
 
 def bytes_per_cell(cfg: Config) -> tuple[float, str]:

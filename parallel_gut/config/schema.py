@@ -42,11 +42,25 @@ ZONE_KINDS = ("healthy", "pre_strangulation", "strangulation", "adhesion")
 # Geometry
 @dataclass
 class Zone:
+    """A tissue zone: an interval of arc length s (``limb = ""``), or a band given by heights
+    along one straight limb of the U (``limb = "A"`` or ``"B"``, ``y_start_cm``/``y_end_cm``),
+    optionally with the facing part of the other limb (``facing``): the band is then mapped
+    through the geometry (mesh.domain.zone_intervals), so it stays facing for any limb
+    spacing, bend or mesh."""
     kind: str = _f("strangulation", "tissue zone", choices=ZONE_KINDS[1:])
-    s_start_cm: float = _f(0.0, "start of the zone, arc length along the centreline [cm]",
-                           min=0.0, max=MAX_ARC_CM)
-    s_end_cm: float = _f(1.0, "end of the zone, arc length along the centreline [cm]", min=0.0,
-                         max=MAX_ARC_CM)
+    s_start_cm: float = _f(0.0, "start of the zone, arc length along the centreline [cm] "
+                           "(limb = '')", min=0.0, max=MAX_ARC_CM)
+    s_end_cm: float = _f(1.0, "end of the zone, arc length along the centreline [cm] "
+                         "(limb = '')", min=0.0, max=MAX_ARC_CM)
+    limb: str = _f("", "'' : the zone is s_start_cm..s_end_cm; 'A' (first straight limb) or "
+                   "'B' (last straight limb): the zone is y_start_cm..y_end_cm on that limb",
+                   choices=("", "A", "B"))
+    y_start_cm: float = _f(0.0, "start of a limb zone: distance along the limb from its open "
+                           "end (the y coordinate on the U) [cm]", min=0.0, max=MAX_ARC_CM)
+    y_end_cm: float = _f(1.0, "end of a limb zone: distance along the limb from its open end "
+                         "[cm]", min=0.0, max=MAX_ARC_CM)
+    facing: bool = _f(False, "a limb zone also covers the part of the other limb that faces "
+                      "it (the closest points of the other limb's centreline)")
 
 
 @dataclass
@@ -84,10 +98,19 @@ class SlabGeometry:
 
 @dataclass
 class GeometryConfig:
-    kind: str = _f("u-tube", "geometry type", choices=("u-tube", "slab"))
-    tube: TubeGeometry = _f(TubeGeometry(), "U-tube parameters (kind = 'u-tube')")
+    kind: str = _f("u-tube", "geometry type: 'u-tube', 'slab', or 'straight-tube' (one "
+                   "straight limb of the tube's cross-section, limb_length_cm long, no "
+                   "contact surfaces; the inflation benchmark)",
+                   choices=("u-tube", "slab", "straight-tube"))
+    tube: TubeGeometry = _f(TubeGeometry(), "tube parameters (kind = 'u-tube'; "
+                            "'straight-tube' uses the radius, thickness, mesh size and "
+                            "limb length)")
     slab: SlabGeometry = _f(SlabGeometry(), "straight slab parameters (kind = 'slab')")
     zones: list[Zone] = _f([], "tissue zones along s; cells outside every zone are healthy")
+    refinements: int = _f(0, "uniform refinements of the (cached) mesh, in parallel after "
+                          "reading it: x8 cells each; new vertices are edge midpoints, so a "
+                          "curved wall keeps the coarse mesh's facets (mesh/refine.py) [-]",
+                          min=0, max=5)
 
 
 # --------------------------------------------------------------------------------------------
@@ -112,6 +135,13 @@ class StimulusConfig:
     duration_s: float = _f(1.0, "stimulus duration [s]", min=0.0, max=MAX_TIME_S)
     s_extent_cm: float = _f(1.0, "stimulated proximal length, s < s_extent [cm]", min=0.0,
                             max=MAX_ARC_CM)
+    discretisation: str = _f("integrated", "how the region s < s_extent enters the nodal "
+                             "reaction: 'integrated' (default; each node gets the fraction of its "
+                             "hat function's integral that lies in the region, integrated "
+                             "exactly cell by cell: second order in activation time, "
+                             "docs/ep.md) or 'nodal' (a hard switch at the nodes, s_node < "
+                             "s_extent: the stimulated length is off by O(h), first order; the "
+                             "discretisation before issue 9)", choices=("integrated", "nodal"))
 
 
 @dataclass
@@ -213,6 +243,19 @@ class RobinConfig:
     eta_adhesion_kPa_cm: float = _f(0.9, "adhesion stiffness eta_a on the outer wall (incl. "
                                     "contact strips) of adhesion-zone cells [kPa/cm]", min=0.0,
                                     max=1e6)
+    adhesion_reference: str = _f("rest", "u_ref of the adhesion springs: 'rest' (u_ref = 0, "
+                                 "the paper's) or 'bound' (the band's walls translated towards "
+                                 "the facing limb until their gap is adhesion_bound_gap_cm: "
+                                 "the springs hold the facing walls together; docs/model.md)",
+                                 choices=("rest", "bound"))
+    adhesion_on_lumen: bool = _f(False, "also put the adhesion springs on the lumen of the "
+                                 "adhesion zone (the paper's eq. robequA is written on the "
+                                 "whole boundary; false: the outer wall only)")
+    adhesion_bound_gap_cm: float = _f(0.0, "gap between the facing walls of the band in the "
+                                      "bound configuration u_ref ('bound'); < 0: an overlap the "
+                                      "contact does not allow, so the springs press the walls "
+                                      "together with eta_a (d_tol - gap)/2 [cm]", min=-1.0,
+                                      max=10.0)
 
 
 @dataclass
@@ -261,14 +304,54 @@ class IncrementConfig:
 
 
 @dataclass
+class ConstrictionConfig:
+    """The hernia ring around the strangulation zone and the abdomen's load on the herniated
+    loop (paper Sec. 4.4; mechanics/constriction.py, docs/model.md "Strangulating hernia")."""
+    enabled: bool = _f(False, "close the lumen of the strangulation zone with a ring of two "
+                       "jaws pinching the outer wall along the in-plane normal (theta = pi/2)")
+    half_width_cm: float = _f(0.28, "half the opening between the jaws where they are fully "
+                              "closed, from the centreline [cm]; below the wall thickness the "
+                              "two halves of the lumen wall are pressed together", min=0.0,
+                              min_open=True, max=100.0)
+    taper_cm: float = _f(0.75, "length inside each end of the strangulation zone over which "
+                         "the jaws close (cosine profile) [cm]", min=0.0, max=MAX_ARC_CM)
+    penalty_kPa_per_cm: float = _f(100.0, "stiffness of the jaws' penalty obstacle (traction "
+                                   "per unit overlap) [kPa/cm]", min=0.0, min_open=True,
+                                   max=1e9)
+    closing_steps: int = _f(5, "load steps over which the ring closes, at the start of the "
+                            "coupled window (each cut back on divergence)", min=1, max=1000)
+    lumen_contact: bool = _f(True, "a second self-contact pair: the two halves of the lumen "
+                             "wall in the strangulation zone")
+    lumen_penalty_scale: float = _f(20.0, "K0 of the lumen pair = this x E / h (a stiffer "
+                                    "penalty than the walls': the ring presses the closed "
+                                    "lumen harder) [-]", min=0.0, min_open=True, max=1e6)
+    lumen_reference_exclusion_cm: float = _f(0.35, "the lumen pair rejects partners closer "
+                                             "than this in the reference configuration (the "
+                                             "folds where the two halves meet) [cm]",
+                                             min=0.0, max=1000.0)
+    pairing_rounds: int = _f(4, "most search + solve rounds per load step with the lumen "
+                             "pair (replaces contact.max_pairing_iterations: the pairing at "
+                             "the folds of the closed lumen can alternate between two "
+                             "states)", min=1, max=1000)
+    abdomen_eta_kPa_cm: float = _f(0.0, "springs eta_ab F^-T u of the abdomen on the outer "
+                                   "wall of the pre-strangulation zones, the herniated loop "
+                                   "(severe hernia) [kPa/cm]", min=0.0, max=1e6)
+
+
+@dataclass
 class MechanicsConfig:
     element: str = _f("P1-P1", "u-p element pair: 'P1-P1' (stabilised) or 'P2-P1' (Taylor-Hood)",
                       choices=("P1-P1", "P2-P1"))
     linear_solver: str = _f("fieldsplit", "default linear solver (PETSc options -mech_* "
-                            "override it): 'fieldsplit' (Schur complement: BoomerAMG on u, "
-                            "pressure mass on S), 'fieldsplit-gamg' (the same with GAMG and "
-                            "rigid-body modes on u) or 'direct' (MUMPS LU)",
-                            choices=("fieldsplit", "fieldsplit-gamg", "direct"))
+                            "override it): 'fieldsplit' (Schur complement: GAMG on u, "
+                            "pressure mass on S, preconditioner rebuilt every 3rd Jacobian, "
+                            "Eisenstat-Walker tolerances), 'fieldsplit-boomeramg' (the same "
+                            "with BoomerAMG for elasticity), 'fieldsplit-gamg' (GAMG, rebuilt "
+                            "every iteration, FGMRES to 1e-8), 'fieldsplit-legacy' (the "
+                            "default before issue 11: BoomerAMG, rebuilt every iteration, "
+                            "FGMRES to 1e-8) or 'direct' (MUMPS LU)",
+                            choices=("fieldsplit", "fieldsplit-boomeramg", "fieldsplit-gamg",
+                                     "fieldsplit-legacy", "direct"))
     zeta_factor: float = _f(0.1, "P1-P1 pressure stabilisation zeta = zeta_factor h^2 / mu "
                             "(h: cell diameter) [-]", min=0.0, max=1e3)
     quadrature_degree: int = _f(0, "quadrature degree of the mechanics forms; 0 = 2 (P1-P1) or "
@@ -284,6 +367,8 @@ class MechanicsConfig:
                                    min=-1e3, max=1e3)
     fixed_ends: bool = _f(True, "clamp the end faces Gamma_D1, Gamma_D2 (u = 0)")
     increments: IncrementConfig = _f(IncrementConfig(), "increments and cut-backs")
+    constriction: ConstrictionConfig = _f(ConstrictionConfig(), "hernia ring and abdominal "
+                                          "load (strangulating hernia)")
 
 
 # --------------------------------------------------------------------------------------------
@@ -338,10 +423,12 @@ class ContactConfig:
 # Hertz-type contact benchmark (paper Sec. 3.1) -- owned by parallel_gut/hertz.py
 @dataclass
 class HertzConfig:
-    upper_E_kPa: float = _f(7000.0, "Young's modulus of the upper body [kPa]", min=0.0,
+    # The paper's values are in MPa (Sec. 3.1: E_u = 7000 MPa, E_f = 70000 MPa); the solver
+    # works in kPa, so the benchmark converts (verification/hertz.py).
+    upper_E_MPa: float = _f(7000.0, "Young's modulus of the upper body [MPa]", min=0.0,
                             min_open=True, max=1e9)
     upper_nu: float = _f(0.3, "Poisson ratio of the upper body [-]", min=0.0, max=0.499)
-    foundation_E_kPa: float = _f(70000.0, "Young's modulus of the foundation [kPa]", min=0.0,
+    foundation_E_MPa: float = _f(70000.0, "Young's modulus of the foundation [MPa]", min=0.0,
                                  min_open=True, max=1e9)
     foundation_nu: float = _f(0.45, "Poisson ratio of the foundation [-]", min=0.0, max=0.499)
     mesh_size_contact_cm: float = _f(0.03, "element size near the contact zone [cm]",
@@ -413,6 +500,10 @@ class OutputConfig:
                                  "time the first slow wave of the run needs from one to the "
                                  "other (activation delay across the zones)", min=0.0,
                                  max=MAX_ARC_CM)
+    traces: bool = _f(True, "also write traces.csv: the probes' SMC potential after every "
+                      "EP step, and u and pressure at every coupling time (every "
+                      "coupling.mechanics_every EP steps; empty between them), so that probe "
+                      "curves and manometry maps resolve a slow wave's shape")
 
 
 @dataclass

@@ -40,12 +40,13 @@ from parallel_gut.timing import Timer
 # --------------------------------------------------------------------------------------------
 # Hertz line contact
 def effective_modulus(E1, nu1, E2, nu2) -> float:
-    """E* of two bodies in plane strain contact [kPa]."""
+    """E* of two bodies in plane strain contact [unit of E]."""
     return 1.0 / ((1.0 - nu1 ** 2) / E1 + (1.0 - nu2 ** 2) / E2)
 
 
 def hertz_line_contact(load, radius, E_star):
-    """Half-width a [cm] and peak pressure p0 [kPa] for a load per unit thickness [kPa cm]."""
+    """Half-width a [cm] and peak pressure p0 [unit of E*] for a load per unit thickness
+    [unit of E* x cm]."""
     a = np.sqrt(4.0 * load * radius / (np.pi * E_star))
     return float(a), float(2.0 * load / (np.pi * a))
 
@@ -87,14 +88,16 @@ def simulate(cfg: Config, comm, timer: Timer | None = None) -> dict:
     hc = cfg.hertz
     with timer("geometry"):
         mesh, cell_tags, facet_tags = hertz_mesh(hc, comm)
-    E_star = effective_modulus(hc.upper_E_kPa, hc.upper_nu, hc.foundation_E_kPa, hc.foundation_nu)
-    stiffness = {"effective": E_star, "upper": hc.upper_E_kPa,
-                 "foundation": hc.foundation_E_kPa}[hc.stiffness]
+    # The benchmark is solved in MPa (stresses, pressures and the penalty all in the unit of
+    # E): with E ~ 1e7 kPa the residual's round-off would stall Newton's relative test.
+    upper_E, foundation_E = hc.upper_E_MPa, hc.foundation_E_MPa
+    E_star = effective_modulus(upper_E, hc.upper_nu, foundation_E, hc.foundation_nu)
+    stiffness = {"effective": E_star, "upper": upper_E, "foundation": foundation_E}[hc.stiffness]
     delta = fem.Constant(mesh, PETSc.ScalarType(0.0))
     with timer("setup"):
         problem = ElasticContactProblem(
             mesh, cell_tags, facet_tags,
-            {UPPER: (hc.upper_E_kPa, hc.upper_nu), FOUNDATION: (hc.foundation_E_kPa, hc.foundation_nu)},
+            {UPPER: (upper_E, hc.upper_nu), FOUNDATION: (foundation_E, hc.foundation_nu)},
             [(BOTTOM, None, 0.0), (TOP, 0, 0.0), (TOP, 1, delta)],
             cfg.contact, stiffness, degree=hc.degree, cell_size_cm=hc.mesh_size_contact_cm,
             timer=timer)
@@ -122,7 +125,7 @@ def simulate(cfg: Config, comm, timer: Timer | None = None) -> dict:
                       "active_points": stats["active_points"],
                       "contact_force": stats["contact_force"]})
         if comm.rank == 0:
-            print(f"hertz: delta = {d:.4f} cm, load {-reaction[1]:9.3f}, Newton "
+            print(f"hertz: delta = {d:.4f} cm, load {-reaction[1]:9.3f} MPa cm, Newton "
                   f"{info['newton_its']:3d} in {info['solves']} solves, AL {info['al_iterations']}, "
                   f"penetration {stats['max_penetration_cm']:.2e} cm", flush=True)
     wall = timer.elapsed() - t0
@@ -131,9 +134,9 @@ def simulate(cfg: Config, comm, timer: Timer | None = None) -> dict:
     lower = _gather_profile(problem.contact, 1, comm)
     upper = _gather_profile(problem.contact, 0, comm)
     forces = problem.contact.stats()["contact_force"]
-    result = {"E_star_kPa": E_star, "radius_cm": RADIUS_CM, "load": load,
+    result = {"E_star_MPa": E_star, "radius_cm": RADIUS_CM, "load": load,
               "force_imbalance": (forces[0][1] + forces[1][1]) / load if load else 0.0,
-              "hertz": {"a_cm": a, "p0_kPa": p0}, "steps": steps, "wall_s": wall,
+              "hertz": {"a_cm": a, "p0_MPa": p0}, "steps": steps, "wall_s": wall,
               "h_cm": hc.mesh_size_contact_cm, "contact": problem.contact.stats(),
               "dofs": problem.V.dofmap.index_map.size_global * 2,
               "cells": mesh.topology.index_map(2).size_global}
@@ -149,9 +152,9 @@ def _metrics(lower, upper, a, p0, h, steps) -> dict:
     """The numerical p0 and a (foundation profile) against Hertz's a and p0 (rank 0)."""
     p_num = float(lower[:, 4].max())
     a_num = contact_half_width(lower[:, 0], lower[:, 4])
-    return {"p0_kPa": p_num, "a_cm": a_num,
+    return {"p0_MPa": p_num, "a_cm": a_num,
             "p0_rel_error": abs(p_num - p0) / p0, "a_rel_error": abs(a_num - a) / a,
-            "a_error_over_h": abs(a_num - a) / h, "upper_p0_kPa": float(upper[:, 4].max()),
+            "a_error_over_h": abs(a_num - a) / h, "upper_p0_MPa": float(upper[:, 4].max()),
             "max_penetration_over_h": steps[-1]["max_penetration_cm"] / h}
 
 
@@ -161,7 +164,7 @@ def plot(result: dict, path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
-    a, p0 = result["hertz"]["a_cm"], result["hertz"]["p0_kPa"]
+    a, p0 = result["hertz"]["a_cm"], result["hertz"]["p0_MPa"]
     xs = np.linspace(-1.3 * a, 1.3 * a, 400)
     ax1.plot(xs, hertz_pressure(xs, a, p0), "k-", label=f"Hertz (P = {result['load']:.1f})")
     for key, style, name in (("profile_foundation", "o", "foundation nodes"),
@@ -170,7 +173,7 @@ def plot(result: dict, path) -> None:
         near = np.abs(table[:, 0]) < 2.0 * a
         ax1.plot(table[near, 0], table[near, 4], style, ms=4, label=name)
     ax1.set_xlabel("x [cm]")
-    ax1.set_ylabel("contact pressure [kPa]")
+    ax1.set_ylabel("contact pressure [MPa]")
     ax1.set_title(f"h = {result['h_cm']:g} cm: p0 error {100 * result['p0_rel_error']:.1f} %")
     ax1.legend(fontsize=8)
     d = [s["top_displacement_cm"] for s in result["steps"]]
