@@ -101,3 +101,65 @@ def test_low_diffusivity_zone_delays_activation():
     beyond = x > 6.5
     assert np.all(np.isfinite(strangulated))
     assert np.mean(strangulated[beyond] - healthy[beyond]) > 0.05
+
+
+SHORT_CABLE = ["geometry.slab.length_cm=4", "geometry.slab.cells_across=1"]
+SHORT_PROBES = [1.4, 2.4, 3.4]   # on the node planes of h = 0.2, 0.1, 0.05
+
+
+def test_activation_times_second_order_against_independent_reference():
+    """h and dt halved together (dt = h s/cm), the default scheme and stimulus: the largest
+    activation-time error at the probes of a 4 cm cable against the independent 1D
+    finite-volume reference (scipy BDF, verification.ep_reference) falls at order >= 1.8.
+    The hard nodal switch of the stimulus ('nodal') was first order here (1.07)."""
+    result = verification.cable_activation_errors(
+        MPI.COMM_SELF, [0.2, 0.1, 0.05], 6.0, SHORT_PROBES, overrides=SHORT_CABLE,
+        reference_cells=800)
+    errors = [level["max_rel_error"] for level in result["levels"]]
+    assert result["reference_error_estimate_s"] < 0.05 * np.max(np.abs(
+        result["levels"][-1]["error_s"])), result
+    assert result["orders"][-1] >= 1.8, (errors, result["orders"])
+    assert errors[1] < 0.01, errors        # h = 0.1 cm, dt = 0.1 s: within 1 %
+
+
+def test_reference_cable_converges_at_second_order():
+    """The 1D reference itself: activation times change by a quarter when its cells halve."""
+    from parallel_gut.verification.ep_reference import cable_activation_reference
+    cfg = config.load("ep-cable", SHORT_CABLE)
+    t = [cable_activation_reference(cfg.ep, 4.0, SHORT_PROBES, 6.0, cells=n)
+         for n in (100, 200, 400)]
+    ratio = np.max(np.abs(t[1] - t[0])) / np.max(np.abs(t[2] - t[1]))
+    assert 3.2 < ratio < 4.8, (ratio, t)
+
+
+def test_integrated_stimulus_has_the_exact_region_volume():
+    """Sum_i w_i int phi_i = |{s < s_extent}| on a mesh whose cells the level s_extent cuts
+    (s_extent = 1.03 cm, h = 0.1 cm); the nodal switch misses it by a fraction of a cell."""
+    import ufl
+    from dolfinx import fem
+    import dolfinx.fem.petsc  # noqa: F401
+    from parallel_gut import compat
+    def volume(discretisation):
+        cfg = config.load("ep-cable", ["ep.stimulus.s_extent_cm=1.03",
+                                       f"ep.stimulus.discretisation={discretisation}"])
+        domain = mesh.build(cfg.geometry, MPI.COMM_SELF)
+        ep = Electrophysiology(domain, cfg.ep)
+        scalar = compat.function_space(domain.mesh, "Lagrange", 1)
+        hat = fem.petsc.assemble_vector(fem.form(ufl.TestFunction(scalar) * ufl.dx))
+        return float(np.sum(ep.stimulus_weight * hat.array[: ep.n_owned]))
+    exact = 1.03 * 0.4 * 0.4
+    assert abs(volume("integrated") - exact) < 1e-12 * exact
+    assert abs(volume("nodal") - exact) > 0.01 * exact
+
+
+@pytest.mark.mpi(min_size=2)
+def test_integrated_stimulus_one_and_two_ranks_agree():
+    """The cut-cell stimulus weights (s_extent inside cells) and the activation times they
+    give agree between one rank and all ranks to 1e-8."""
+    overrides = ["ep.stimulus.s_extent_cm=1.13", "ep.scheme=strang"]
+    serial = verification.cable_activation_run(MPI.COMM_SELF, 0.1, 0.1, 6.0, [1.0, 2.0, 4.0],
+                                               overrides)
+    parallel = verification.cable_activation_run(MPI.COMM_WORLD, 0.1, 0.1, 6.0,
+                                                 [1.0, 2.0, 4.0], overrides)
+    assert np.all(np.isfinite(serial))
+    assert np.allclose(parallel, serial, rtol=0, atol=1e-8), (parallel - serial)

@@ -9,7 +9,8 @@ so its error is ~1e-3 of the coarsest runs'). Errors:
   i.e. relative to the time the wave needs to cross the cable;
 * ``l2_rel_error`` = ||u_s(T) - u_s_ref(T)||_L2 / ||u_s_ref(T)||_L2.
 
-Wall time is that of the time integration alone (setup is the same for all). The cost of
+Wall time is that of the time integration alone (setup is the same for all); a step a scheme
+refuses (the explicit reaction's stability guard) is recorded with ``failed`` and skipped. The cost of
 each scheme at 1 % activation error is interpolated log-log between its runs; the default
 scheme is the cheapest there on the finer mesh.
 """
@@ -20,6 +21,7 @@ from mpi4py import MPI
 
 from parallel_gut import config, mesh
 from parallel_gut.ep import Electrophysiology
+from parallel_gut.failures import NumericalFailure
 from parallel_gut.verification.ep import integrate
 from parallel_gut.bench.common import prepare, pyplot, save
 
@@ -29,7 +31,8 @@ TARGET = 0.01
 SCHEMES = [
     ("beuler", "beuler", False, [0.05, 0.025, 0.0125, 0.00625]),
     ("cn", "cn", False, [0.4, 0.2, 0.1, 0.05]),
-    ("arkimex", "arkimex", False, [0.4, 0.2, 0.1, 0.05]),
+    # 0.4 s is beyond the explicit reaction's stability limit (~0.39 s at rest): refused
+    ("arkimex", "arkimex", False, [0.3, 0.2, 0.1, 0.05]),
     ("arkimex-adaptive", "arkimex", True, [3e-2, 1e-2, 3e-3, 1e-3]),
     ("strang", "strang", False, [0.4, 0.2, 0.1, 0.05]),
 ]
@@ -83,8 +86,19 @@ def run(out_dir, comm, quick: bool = False) -> dict:
             for value in values:
                 ep = fresh()
                 dt = cfg.ep.dt_s if adaptive else value
-                integ = integrate(ep, scheme, dt, T_END, adaptive=adaptive,
-                                  rtol=value if adaptive else 1e-3)
+                try:
+                    integ = integrate(ep, scheme, dt, T_END, adaptive=adaptive,
+                                      rtol=value if adaptive else 1e-3)
+                except NumericalFailure as failure:
+                    # a step the scheme refuses (stability guard): recorded, not plotted
+                    runs.append({"label": label, "adaptive": adaptive, "h": h,
+                                 "dt": None if adaptive else value,
+                                 "rtol": value if adaptive else None,
+                                 "failed": str(failure)})
+                    if comm.rank == 0:
+                        print(f"h={h:.3f} {label:17s} {'rtol' if adaptive else 'dt'}={value:<8g} "
+                              f"refused: {failure}", flush=True)
+                    continue
                 act_err, l2_err = _errors(ep, integ, ref_act, ref_us, ref_norm, comm)
                 wall = comm.allreduce(integ.wall_s, op=MPI.MAX)
                 stats = integ.stats()
@@ -119,7 +133,8 @@ def run(out_dir, comm, quick: bool = False) -> dict:
         for i, (label, *_) in enumerate(SCHEMES):
             for n_along, style in zip(meshes, ("o-", "s--")):
                 h = cfg.geometry.slab.length_cm / n_along
-                rows = [r for r in runs if r["label"] == label and r["h"] == h]
+                rows = [r for r in runs if r["label"] == label and r["h"] == h
+                        and "failed" not in r]
                 ax.loglog([r["wall_s"] for r in rows], [r[key] for r in rows], style,
                           color=f"C{i}", label=f"{label}, h={h:g}")
         ax.axhline(TARGET, color="k", lw=0.5)

@@ -2,6 +2,8 @@
 
 * :mod:`~parallel_gut.ep.model` -- :class:`Electrophysiology`: state, nodal parameters, M, K,
   the nodal reaction and its Jacobian;
+* :mod:`~parallel_gut.ep.stimulus` -- the nodal weights of the proximal stimulus (the
+  stimulated region integrated exactly cell by cell, or the hard nodal switch);
 * :mod:`~parallel_gut.ep.integrators` -- :func:`make_integrator`: Strang splitting or a PETSc
   TS on the same semi-discrete system;
 * :mod:`~parallel_gut.ep.activation_times` -- :class:`ActivationRecorder`: threshold crossings.

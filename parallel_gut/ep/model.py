@@ -13,9 +13,10 @@ c_i = -D_is for the signs as printed (``ep.coupling = "paper"``, see docs/model.
 falls linearly in the arc length s; D_s and D_i carry zone factors (hernia, adhesion).
 
 Semi-discretisation: consistent P1 mass matrix M, stiffness K, and the reaction R evaluated
-at the nodes ("interpolated reaction"): M dU/dt + K U = M R(U). This module holds the model
-(state, nodal parameters, M, K, R and dR/dU); every time integrator of
-:mod:`parallel_gut.ep.integrators` solves this same ODE system.
+at the nodes ("interpolated reaction"): M dU/dt + K U = M R(U). I_stim is nodal too, with
+weights that integrate the stimulated region exactly (:mod:`parallel_gut.ep.stimulus`).
+This module holds the model (state, nodal parameters, M, K, R and dR/dU); every time
+integrator of :mod:`parallel_gut.ep.integrators` solves this same ODE system.
 """
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ from petsc4py import PETSc
 
 from parallel_gut import compat
 from parallel_gut.config import EPConfig
+from parallel_gut.ep.stimulus import region_weights
 from parallel_gut.mesh.domain import Domain
 from parallel_gut.mesh.tags import ZONE_ID
 
@@ -51,15 +53,23 @@ class Electrophysiology:
         self.smc_potential = fem.Function(self.V0, name="smc_potential")
 
     def _nodal_parameters(self) -> None:
-        """eps_i(s), the stimulated nodes and the coupling signs, at the owned nodes."""
+        """eps_i(s), the stimulus weights (:mod:`parallel_gut.ep.stimulus`) and the coupling
+        signs, at the owned nodes."""
         cfg, line = self.cfg, self.domain.centreline
-        nodes = self.V.tabulate_dof_coordinates()[: self.n_owned]
-        where = line.locate(nodes)
-        self.s_nodes = where["s"]
+        s_local = line.locate(self.V.tabulate_dof_coordinates())["s"]   # owned and ghosts
+        self.s_nodes = s_local[: self.n_owned]
         length = line.length
         self.eps_icc = cfg.eps_icc_proximal + (cfg.eps_icc_distal - cfg.eps_icc_proximal) * (
             np.clip(self.s_nodes / length, 0.0, 1.0))
-        self.stimulated = self.s_nodes < cfg.stimulus.s_extent_cm
+        st = cfg.stimulus
+        if not st.amplitude:
+            self.stimulus_weight = np.zeros(self.n_owned)
+        elif st.discretisation == "nodal":
+            self.stimulus_weight = (self.s_nodes < st.s_extent_cm).astype(float)
+        else:
+            self.stimulus_weight = region_weights(
+                compat.function_space(self.domain.mesh, "Lagrange", 1), s_local,
+                st.s_extent_cm, self.n_owned)
         if cfg.coupling == "diffusive":
             self.c_s, self.c_i = -cfg.smc.gap_junction_1_s, cfg.icc.gap_junction_1_s
         else:
@@ -114,7 +124,7 @@ class Electrophysiology:
         if on is None:
             on = st.start_s <= t < st.start_s + st.duration_s
         if st.amplitude and on:
-            R[self.stimulated, 2] += st.amplitude
+            R[:, 2] += st.amplitude * self.stimulus_weight
         if self.source is not None:
             R += self.source(t)
         return R

@@ -147,3 +147,67 @@ def ep_temporal_errors(schemes, dts, comm=MPI.COMM_WORLD, t_end: float = 2.0,
             errs.append(ep.l2_norm_nodal(U[:, 0] - ref[:, 0]) / norm)
         out[scheme] = errs
     return out
+
+
+# --------------------------------------------------------------------------------------------
+# Activation times on a cable against the independent 1D reference
+def plane_activation_times(ep: Electrophysiology, times: np.ndarray, probes_cm) -> np.ndarray:
+    """Mean activation time over the nodes in each plane x = s (the probes must lie on node
+    planes of the slab; its solution is uniform across up to the discretisation); collective,
+    NaN where a node of the plane has not activated."""
+    x = ep.V.tabulate_dof_coordinates()[: ep.n_owned, 0]
+    tol = 1e-9 * ep.domain.centreline.length
+    local = np.zeros((len(probes_cm), 2))
+    for k, s in enumerate(probes_cm):
+        at = np.abs(x - s) < tol
+        local[k] = np.sum(times[at]), np.count_nonzero(at)
+    total = np.empty_like(local)
+    ep.domain.comm.Allreduce(local, total, op=MPI.SUM)
+    if np.any(total[:, 1] == 0):
+        raise ValueError(f"a probe of {list(probes_cm)} is not on a node plane of the slab")
+    return total[:, 0] / total[:, 1]
+
+
+def cable_activation_run(comm, h_cm: float, dt_s: float, t_end_s: float, probes_cm,
+                         overrides=(), scene: str = "ep-cable") -> np.ndarray:
+    """Activation times at ``probes_cm`` of the slab scene ``scene`` with cells of length h
+    along it and EP step dt (default scheme unless ``overrides`` say otherwise)."""
+    from parallel_gut import config
+    base = config.load(scene, list(overrides))
+    cells = int(round(base.geometry.slab.length_cm / h_cm))
+    cfg = config.load(scene, [f"geometry.slab.cells_along={cells}", f"ep.dt_s={dt_s}",
+                              *overrides])
+    domain = mesh.build(cfg.geometry, comm)
+    ep = Electrophysiology(domain, cfg.ep)
+    integrator = make_integrator(ep)
+    integrator.advance(t_end_s)
+    return plane_activation_times(ep, integrator.activation.times, probes_cm)
+
+
+def cable_activation_errors(comm, hs, t_end_s: float, probes_cm, overrides=(),
+                            scene: str = "ep-cable", reference_cells: int = 2000,
+                            dt_per_h_s_cm: float = 1.0) -> dict:
+    """Activation-time errors of the slab scene at cell lengths ``hs`` (dt = h x
+    ``dt_per_h_s_cm``: h and dt halved together) against the independent 1D reference of
+    :mod:`parallel_gut.verification.ep_reference` for the same configuration, and the
+    reference's own error estimate (against half its cell width)."""
+    from parallel_gut import config
+    from parallel_gut.verification.ep_reference import cable_activation_reference
+    cfg = config.load(scene, list(overrides))
+    length = cfg.geometry.slab.length_cm
+    ref = cable_activation_reference(cfg.ep, length, probes_cm, t_end_s, cells=reference_cells)
+    coarse = cable_activation_reference(cfg.ep, length, probes_cm, t_end_s,
+                                        cells=reference_cells // 2)
+    rows = []
+    for h in hs:
+        t = cable_activation_run(comm, h, dt_per_h_s_cm * h, t_end_s, probes_cm, overrides,
+                                 scene)
+        err = t - ref
+        rows.append({"h_cm": h, "dt_s": dt_per_h_s_cm * h, "activation_s": t.tolist(),
+                     "error_s": err.tolist(),
+                     "max_rel_error": float(np.max(np.abs(err) / ref))})
+    max_rel = [r["max_rel_error"] for r in rows]
+    return {"probes_cm": list(map(float, probes_cm)), "reference_s": ref.tolist(),
+            "reference_cells": reference_cells,
+            "reference_error_estimate_s": float(np.max(np.abs(ref - coarse)) / 3.0),
+            "levels": rows, "orders": rates(hs, max_rel).tolist()}
