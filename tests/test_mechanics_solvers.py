@@ -1,5 +1,6 @@
-"""Mechanics solvers: mesh robustness of the fieldsplit preconditioner, 1 vs 2 ranks, and
-the contact wiring (a stand-in contact model, and SelfContact on the U-tube)."""
+"""Mechanics solvers: the fast default against the legacy configuration (same answers),
+mesh robustness of the fieldsplit preconditioner, 1 vs 2 ranks, and the contact wiring (a
+stand-in contact model, and SelfContact on the U-tube)."""
 from __future__ import annotations
 
 import numpy as np
@@ -28,14 +29,57 @@ def activate(mech, amplitude=1.0, band=(1.5, 2.5), edge=1.0):
     mech.set_activation(mech.activation.smc_potential.copy())
 
 
+def _slab_steps(preset: str, amplitudes=(0.4, 0.7, 1.0)):
+    """A slab with Robin springs and a contraction band raised in three load steps (so that
+    a lagged preconditioner is carried across solves): the displacement after each step, the
+    step reports, and the solver's PCSetUp count."""
+    from petsc4py import PETSc
+    cfg = config.MechanicsConfig()
+    cfg.linear_solver = preset
+    mech = Mechanics(slab(2), cfg)
+    setups = PETSc.Log.Event("PCSetUp")
+    PETSc.Log.begin()
+    before = setups.getPerfInfo()["count"]
+    fields, reports = [], []
+    for amplitude in amplitudes:
+        activate(mech, amplitude=amplitude)
+        reports.append(mech.solve())
+        fields.append(mech.displacement.x.array.copy())
+    return fields, reports, setups.getPerfInfo()["count"] - before, mech
+
+
+def test_fast_default_and_legacy_preset_give_the_same_answer():
+    """The default preset (GAMG on u, preconditioner rebuilt every third Jacobian across
+    solves, Eisenstat-Walker Krylov tolerances) and the pre-issue-11 configuration
+    ("fieldsplit-legacy": BoomerAMG rebuilt at every Newton iteration, FGMRES to 1e-8) stop
+    at the same nonlinear tolerance, so their displacements agree far below the 1e-3 the
+    issue asks for, at every step; the default does take the cheaper path (fewer Krylov
+    iterations, fewer preconditioner set-ups)."""
+    assert config.MechanicsConfig().linear_solver == "fieldsplit"
+    fast, fast_reports, fast_setups, mech = _slab_steps("fieldsplit")
+    legacy, legacy_reports, legacy_setups, _ = _slab_steps("fieldsplit-legacy")
+    umax = max(np.max(np.abs(u)) for u in legacy)
+    assert umax > 0.05                      # a real deformation, not the trivial solution
+    for u_fast, u_legacy in zip(fast, legacy):
+        assert np.max(np.abs(u_fast - u_legacy)) < 1e-6 * umax, np.max(np.abs(u_fast - u_legacy))
+    # the nonlinear tolerance is the same: the fast answer's residual is converged
+    assert mech.problem.residual_norm() <= max(1e-9 * fast_reports[-1].residual_norms[0],
+                                               1e-10)
+    assert sum(r.krylov_its for r in fast_reports) < sum(r.krylov_its for r in legacy_reports)
+    assert sum(r.newton_its for r in fast_reports) <= sum(
+        r.newton_its for r in legacy_reports) + 3
+    assert fast_setups < legacy_setups, (fast_setups, legacy_setups)
+
+
 def test_fieldsplit_iterations_grow_at_most_1_3x_under_refinement():
-    """Default fieldsplit (Schur lower, BoomerAMG on u, -zeta L - M_p/(2 mu) with SOR on S):
-    outer FGMRES iterations per Newton step on a slab with Robin springs and a contraction
-    band, before and after one uniform refinement (8x the cells). Measured: 11.6 -> 13.6."""
+    """BoomerAMG fieldsplit ("fieldsplit-legacy": Schur lower, BoomerAMG on u, -zeta L -
+    M_p/(2 mu) with SOR on S, FGMRES to 1e-8): outer FGMRES iterations per Newton step on a
+    slab with Robin springs and a contraction band, before and after one uniform refinement
+    (8x the cells). Measured: 11.6 -> 13.6."""
     per_newton = []
     for n in (2, 4):
         cfg = config.MechanicsConfig()
-        assert cfg.linear_solver == "fieldsplit"
+        cfg.linear_solver = "fieldsplit-legacy"
         mech = Mechanics(slab(n), cfg)
         activate(mech)
         report = mech.solve()
@@ -182,7 +226,9 @@ def test_contact_with_partner_tangent_keeps_newton_quadratic():
     from parallel_gut.mechanics import MixedSpaces
 
     cfg = config.load("mechanics-activation", ["mechanics.prescribed.amplitude=0.0",
-                                               "mechanics.lumen_pressure_kPa=2.5"])
+                                               "mechanics.lumen_pressure_kPa=2.5",
+                                               # Newton's own order: linear solves to 1e-8
+                                               "mechanics.linear_solver=fieldsplit-legacy"])
     assert cfg.contact.partner_tangent
     domain = build_domain(cfg.geometry, MPI.COMM_WORLD)
     spaces = MixedSpaces(domain.mesh, cfg.mechanics.element)
@@ -211,13 +257,14 @@ def test_contact_with_partner_tangent_keeps_newton_quadratic():
     assert orders and min(orders) > 1.7, (orders, solves)
 
 
-def _inflated_into_contact(comm):
+def _inflated_into_contact(comm, preset="fieldsplit"):
     """The U-tube of the test above, inflated into self-contact, on ``comm``: probe
     displacements, max |u|, the contact forces on the two strips and the smallest gap."""
     from parallel_gut.mechanics import MixedSpaces
 
     cfg = config.load("mechanics-activation", ["mechanics.prescribed.amplitude=0.0",
-                                               "mechanics.lumen_pressure_kPa=2.5"])
+                                               "mechanics.lumen_pressure_kPa=2.5",
+                                               f"mechanics.linear_solver={preset}"])
     domain = build_domain(cfg.geometry, comm)
     spaces = MixedSpaces(domain.mesh, cfg.mechanics.element)
     mech = Mechanics(domain, cfg.mechanics, spaces=spaces,
@@ -251,3 +298,19 @@ def test_self_contact_on_the_u_tube_one_and_two_ranks_agree(petsc_tight):
     assert abs(umax1 - umax2) < 1e-8
     assert np.max(np.abs(f1 - f2)) < 1e-8 * np.linalg.norm(f1[0]), np.max(np.abs(f1 - f2))
     assert abs(gap1 - gap2) < 1e-8
+
+
+def test_self_contact_fast_default_and_legacy_preset_agree():
+    """The U-tube inflated into self-contact (pairing rounds, partner tangent added into the
+    Jacobian's grown pattern, P = J + M_p following it): the default preset and the legacy
+    one agree on the displacements, the contact forces and the smallest gap far below the
+    issue's 1e-3."""
+    u_fast, umax_fast, f_fast, gap_fast, active_fast = _inflated_into_contact(MPI.COMM_WORLD)
+    u_leg, umax_leg, f_leg, gap_leg, active_leg = _inflated_into_contact(
+        MPI.COMM_WORLD, "fieldsplit-legacy")
+    assert active_leg > 0 and np.linalg.norm(f_leg[0]) > 0.1          # really in contact
+    assert active_fast == active_leg
+    assert abs(umax_fast / umax_leg - 1.0) < 1e-6
+    assert np.max(np.abs(u_fast - u_leg)) < 1e-6 * umax_leg, np.max(np.abs(u_fast - u_leg))
+    assert np.max(np.abs(f_fast - f_leg)) < 1e-5 * np.linalg.norm(f_leg[0])
+    assert abs(gap_fast - gap_leg) < 1e-6

@@ -12,10 +12,16 @@ BENCHMARKS = {
     "ep-convergence": "ep_convergence",
     "ep-work-precision": "ep_work_precision",
     "mechanics-solvers": "mechanics_solvers",
+    "mechanics-solver-sizes": "mechanics_solver_sizes",
     "hertz": "hertz",
     "contact-search": "contact_search",
     "coupling-multirate": "coupling_multirate",
     "stability": "stability",
+    "serial-steps": "serial_steps",
+    "cost-model": "cost_model",
+    "inflation": "inflation",
+    "calibration": "calibration",
+    "coupled-convergence": "coupled_convergence",
 }
 
 

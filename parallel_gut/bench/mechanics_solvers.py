@@ -1,140 +1,225 @@
-"""Benchmark ``mechanics-solvers``: direct LU against the Schur fieldsplit preconditioner.
+"""Benchmark ``mechanics-solvers``: the mechanics' Newton-Krylov loop before and after issue 11,
+lever by lever, on the coarse mesentery window.
 
-The problem is the scene ``mechanics-activation`` at the end of its ramp (a band of limb A
-fully activated, clamped ends, mesentery springs), solved in one step from the reference
-state on U-tube meshes of decreasing element size, for P1-P1 and P2-P1. For each run:
-Newton iterations, Krylov iterations per Newton step, wall time of the solve (assembly
-included, setup excluded) and of the setup.
+Every run is the default ``mesentery`` scene (coarse preset: the same mesh, window 100-111 s
+after the stored EP warm-up, coupling and contact), field output off, on the ranks the
+benchmark is given, one after another in one process. Only the mechanics' solver options
+differ: the preset ``mechanics.linear_solver`` and PETSc options set for that run as if given
+on the command line (:func:`parallel_gut.solvers.options.temporary`). The levers
+(mechanics/solver.py):
 
-Solvers (``mechanics.linear_solver``): ``direct`` = MUMPS LU of the whole saddle-point
-Jacobian; ``fieldsplit`` = FGMRES with the lower Schur-complement fieldsplit (BoomerAMG on u,
--zeta L - M_p/(2 mu) with SOR on S). Direct runs above ``DIRECT_MAX_DOFS`` are skipped to keep
-the benchmark within about 15 minutes on the 2-core development machine; skipped runs are
-listed as such, not extrapolated.
+- ``pattern``: P = J + M_p updated by array copies on J's pattern (``pmat_reuse_pattern``)
+  instead of a row-by-row MatCopy and MatAXPY at every Jacobian;
+- ``lag``: the preconditioner rebuilt at every third Jacobian, across solves
+  (``-snes_lag_preconditioner 3 -snes_lag_preconditioner_persists``);
+- ``ew``: Eisenstat-Walker Krylov tolerances (rtol0 1e-3, capped at 1e-2) instead of 1e-8;
+- ``gamg``: GAMG with the rigid-body modes on u instead of BoomerAMG's defaults;
+- ``boomeramg``: BoomerAMG for 3-D elasticity (HMIS, ext+i, threshold 0.5, P_max 4, nodal).
+
+Each lever is measured switched on in the legacy configuration and (``RUNS``: lag, ew, gamg)
+switched off in the new default. ``PG_BENCH_FULL=1`` adds the BoomerAMG-settings and
+pattern levers' other halves and repeats legacy and default at the end (on a shared machine
+the spread of the repeats shows the noise of the wall times); the speed-up is the ratio of
+the mean mechanics wall times of the legacy and default runs. The answers are compared with
+the first legacy run: peak |u| over the window, the probe displacements at the output
+times, the smallest gap and the largest contact pressure. Counts (Newton, Krylov, PCSetUp calls in the mechanics stage) do not depend
+on the machine's load; wall times do.
 """
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
 import numpy as np
 
-from parallel_gut import config
-from parallel_gut.mesh import build as build_domain
-from parallel_gut.mechanics import Mechanics
-from parallel_gut.mechanics.spaces import DISPLACEMENT_DEGREE
-from parallel_gut.timing import Timer
+from parallel_gut import config, simulation
 from parallel_gut.bench.common import prepare, pyplot, save
+from parallel_gut.solvers.options import temporary
 
 NAME = "mechanics-solvers"
-SIZES = {"P1-P1": (0.35, 0.25, 0.18, 0.12), "P2-P1": (0.5, 0.35, 0.25, 0.18)}
-QUICK_SIZES = {"P1-P1": (0.6, 0.5, 0.4), "P2-P1": (0.8, 0.7, 0.6)}
-SOLVERS = ("direct", "fieldsplit")
-DIRECT_MAX_DOFS = 200_000
+SCENE = "mesentery"
+SETTINGS = ["output.fields=false"]
+PREFIX = "mech_"
+LEGACY, DEFAULT = "fieldsplit-legacy", "fieldsplit"
+
+_LAG_ON = {"snes_lag_preconditioner": 3, "snes_lag_preconditioner_persists": 1}
+_LAG_OFF = {"snes_lag_preconditioner": 1, "snes_lag_preconditioner_persists": 0}
+_EW_ON = {"snes_ksp_ew": 1, "snes_ksp_ew_rtol0": 1e-3, "snes_ksp_ew_rtolmax": 1e-2}
+_GAMG = {"fieldsplit_u_pc_type": "gamg", "fieldsplit_u_pc_gamg_type": "agg",
+         "fieldsplit_u_pc_gamg_threshold": 0.01, "fieldsplit_u_pc_gamg_square_graph": 1,
+         "fieldsplit_u_mg_levels_ksp_type": "chebyshev",
+         "fieldsplit_u_mg_levels_pc_type": "jacobi", "fieldsplit_u_mg_levels_ksp_max_it": 4}
+_BOOMERAMG = {"fieldsplit_u_pc_hypre_boomeramg_coarsen_type": "HMIS",
+              "fieldsplit_u_pc_hypre_boomeramg_interp_type": "ext+i",
+              "fieldsplit_u_pc_hypre_boomeramg_strong_threshold": 0.5,
+              "fieldsplit_u_pc_hypre_boomeramg_P_max": 4,
+              "fieldsplit_u_pc_hypre_boomeramg_nodal_coarsen": 1}
+
+# (label, preset, options, lever, lever on?)
+RUNS = [
+    ("legacy", LEGACY, {}, None, None),
+    ("default", DEFAULT, {}, None, None),
+    ("legacy + pattern", LEGACY, {"pmat_reuse_pattern": 1}, "pattern", True),
+    ("legacy + lag", LEGACY, _LAG_ON, "lag", True),
+    ("legacy + ew", LEGACY, _EW_ON, "ew", True),
+    ("legacy + gamg", LEGACY, _GAMG, "gamg", True),
+    ("default - lag", DEFAULT, _LAG_OFF, "lag", False),
+    ("default - ew", DEFAULT, {"snes_ksp_ew": 0}, "ew", False),
+    ("default, boomeramg", "fieldsplit-boomeramg", {}, "gamg", False),
+]
+# More runs: each lever's other half, and the repeats that show the noise of a shared machine.
+FULL_RUNS = RUNS + [
+    ("legacy + boomeramg", LEGACY, _BOOMERAMG, "boomeramg", True),
+    ("default - pattern", DEFAULT, {"pmat_reuse_pattern": 0}, "pattern", False),
+    ("default (repeat)", DEFAULT, {}, None, None),
+    ("legacy (repeat)", LEGACY, {}, None, None),
+]
+QUICK_RUNS = [r for r in RUNS if r[3] is None]
 
 
-def _one(domain, cfg, element: str, solver: str) -> dict:
-    mcfg = cfg.mechanics
-    mcfg.element, mcfg.linear_solver = element, solver
-    timer = Timer(domain.comm)
-    with timer.phase("setup"):
-        mech = Mechanics(domain, mcfg, timer=timer)
-    mech.set_prescribed_activation(mcfg.prescribed.ramp_time_s)
-    report = mech.solve()                          # timed as "mechanics.solve"
-    times = timer.report()
-    wall, setup = times["mechanics.solve"]["wall_s"], times["setup"]["wall_s"]
-    return {"element": element, "solver": solver, "dofs": mech.dofs(),
-            "newton_its": report.newton_its, "krylov_its": report.krylov_its,
-            "krylov_its_per_newton": report.krylov_its_per_newton, "cutbacks": report.cutbacks,
-            "wall_s": wall, "setup_s": setup, "max_displacement_cm": mech.max_displacement()}
+def _probe_displacements(folder) -> np.ndarray:
+    header = open(f"{folder}/probes.csv").readline().strip().split(",")
+    rows = np.loadtxt(f"{folder}/probes.csv", delimiter=",", skiprows=1, ndmin=2)
+    cols = [i for i, h in enumerate(header) if h.rsplit(".", 1)[-1] in ("u_x", "u_y", "u_z")]
+    return rows[:, cols]
+
+
+def _stage_calls(phases: dict, event: str, stage: str = "coupled.mechanics"):
+    entry = phases.get(event, {})
+    return entry.get("stages", {}).get(stage, {}).get("calls", entry.get("calls"))
+
+
+def _stage_wall(phases: dict, event: str, stage: str = "coupled.mechanics"):
+    entry = phases.get(event, {})
+    return entry.get("stages", {}).get(stage, {}).get("wall_s", entry.get("wall_s"))
+
+
+def _one(label, preset, options, folder: Path, comm) -> tuple[dict, np.ndarray]:
+    cfg = config.load(SCENE, SETTINGS + [f"mechanics.linear_solver={preset}"])
+    with temporary({PREFIX + k: str(v) for k, v in options.items()}):
+        summary = simulation.run_scene(cfg, folder, comm)
+    results, phases = summary["results"], summary["phases"]
+    mech = results["mechanics"]
+    row = {"label": label, "preset": preset, "options": {f"-{PREFIX}{k}": v
+                                                        for k, v in options.items()},
+           "mechanics_wall_s": phases["mechanics"]["wall_s"],
+           "total_wall_s": phases["total"]["wall_s"],
+           "newton_its": mech["newton_its"], "krylov_its": mech["krylov_its"],
+           "krylov_its_per_newton": mech["krylov_its_per_newton"],
+           "cutbacks": mech["cutbacks"],
+           "pc_setup_calls": _stage_calls(phases, "PCSetUp"),
+           "jacobian_wall_s": _stage_wall(phases, "SNESJacobianEval"),
+           "ksp_wall_s": _stage_wall(phases, "KSPSolve"),
+           "peak_displacement_cm": results["peak_displacement_cm"],
+           "smallest_gap_cm": results["smallest_gap_cm"],
+           "peak_contact_pressure_kPa": results["peak_contact_pressure_kPa"]}
+    return row, _probe_displacements(folder)
 
 
 def run(out_dir, comm, quick: bool = False) -> dict:
     out = prepare(out_dir, comm)
-    sizes = QUICK_SIZES if quick else SIZES
-    runs = []
-    for element, hs in sizes.items():
-        for h in hs:
-            cfg = config.load("mechanics-activation", [f"geometry.tube.mesh_size_cm={h}",
-                                                       f"geometry.tube.contact_mesh_size_cm={h}"])
-            domain = build_domain(cfg.geometry, comm)
-            dofs = _dofs(domain.mesh, element)
-            for solver in SOLVERS:
-                if solver == "direct" and dofs > DIRECT_MAX_DOFS:
-                    row = {"element": element, "solver": solver, "dofs": dofs,
-                           "skipped": f"direct above {DIRECT_MAX_DOFS} dofs"}
-                else:
-                    row = _one(domain, cfg, element, solver)
-                row["h_cm"] = h
-                runs.append(row)
-                if comm.rank == 0:
-                    print(_line(row), flush=True)
-    crossover = _crossover(runs)
-    summary = {"problem": "mechanics-activation at full activation, one step from rest",
-               "runs": runs, "crossover": crossover}
+    scratch = Path(comm.bcast(tempfile.mkdtemp(prefix="mech-solvers-") if comm.rank == 0
+                              else None))
+    try:
+        full = os.environ.get("PG_BENCH_FULL") == "1"
+        return _measure(out, scratch, comm, QUICK_RUNS if quick else FULL_RUNS if full
+                        else RUNS)
+    finally:
+        comm.barrier()
+        if comm.rank == 0:
+            shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _measure(out: Path, scratch: Path, comm, runs) -> dict:
+    rows, ref, ref_u = [], None, None
+    for i, (label, preset, options, lever, on) in enumerate(runs):
+        row, u = _one(label, preset, options, scratch / f"run{i}", comm)
+        row["lever"], row["lever_on"] = lever, on
+        if ref is None:
+            ref, ref_u = row, u
+        row["peak_u_rel_diff"] = abs(row["peak_displacement_cm"]
+                                     / ref["peak_displacement_cm"] - 1.0)
+        row["probe_u_rel_diff"] = float(np.max(np.abs(u - ref_u))
+                                        / max(np.max(np.abs(ref_u)), 1e-300))
+        row["smallest_gap_diff_cm"] = abs(row["smallest_gap_cm"] - ref["smallest_gap_cm"])
+        row["contact_pressure_rel_diff"] = abs(
+            row["peak_contact_pressure_kPa"] / max(ref["peak_contact_pressure_kPa"], 1e-300)
+            - 1.0)
+        rows.append(row)
+        if comm.rank == 0:
+            print(_line(row), flush=True)
+    result = {"scene": SCENE, "settings": SETTINGS, "reference": LEGACY, "runs": rows,
+              **_speedups(rows)}
     if comm.rank == 0:
-        for element, c in crossover.items():
-            print(f"{element}: {c}", flush=True)
-    return save(out, NAME, summary, comm, figure=_figure(runs) if comm.rank == 0 else None)
-
-
-def _dofs(mesh, element: str) -> int:
-    """Global size of the mixed space without building it."""
-    from parallel_gut import compat
-    n_u = compat.function_space(mesh, "Lagrange", DISPLACEMENT_DEGREE[element]
-                                ).dofmap.index_map.size_global
-    return 3 * n_u + mesh.topology.index_map(0).size_global
+        print(f"mechanics speed-up, default against legacy (mean of the repeats): "
+              f"{result['speedup']:.2f}x; largest peak |u| difference "
+              f"{result['max_peak_u_rel_diff']:.1e}", flush=True)
+        for lever, s in result["levers"].items():
+            print(f"  {lever:10s} on in legacy: {s.get('on_in_legacy', float('nan')):.2f}x   "
+                  f"off in default: {s.get('off_in_default', float('nan')):.2f}x slower",
+                  flush=True)
+    return save(out, NAME, result, comm, figure=_figure(rows, result) if comm.rank == 0
+                else None)
 
 
 def _line(row) -> str:
-    if row.get("skipped"):
-        return (f"{row['element']} {row['solver']:>10} h={row['h_cm']:.2f}: "
-                f"skipped ({row['skipped']})")
-    return (f"{row['element']} {row['solver']:>10} h={row['h_cm']:.2f} dofs={row['dofs']:7d} "
-            f"Newton {row['newton_its']:2d} Krylov/Newton {row['krylov_its_per_newton']:6.1f} "
-            f"solve {row['wall_s']:7.2f} s (setup {row['setup_s']:.2f} s)")
+    return (f"{row['label']:22s} mechanics {row['mechanics_wall_s']:7.2f} s  Newton "
+            f"{row['newton_its']:3d}  Krylov {row['krylov_its']:5d} "
+            f"({row['krylov_its_per_newton']:5.1f}/Newton)  PCSetUp {row['pc_setup_calls']}  "
+            f"peak |u| {row['peak_displacement_cm']:.6f} cm (rel. diff "
+            f"{row['peak_u_rel_diff']:.1e}, probes {row['probe_u_rel_diff']:.1e})")
 
 
-def _crossover(runs) -> dict:
-    """Per element: at each size measured with both solvers, which was faster."""
-    result = {}
-    for element in {r["element"] for r in runs}:
-        pairs = {}
-        for r in runs:
-            if r["element"] == element and not r.get("skipped"):
-                pairs.setdefault(r["h_cm"], {})[r["solver"]] = r
-        rows = []
-        for h, p in sorted(pairs.items(), key=lambda kv: -kv[0]):
-            if "direct" in p and "fieldsplit" in p:
-                speedup = p["direct"]["wall_s"] / p["fieldsplit"]["wall_s"]
-                rows.append({"dofs": p["fieldsplit"]["dofs"], "speedup_fieldsplit": speedup})
-        faster = [r["dofs"] for r in rows if r["speedup_fieldsplit"] > 1.0]
-        result[element] = {"sizes": rows, "fieldsplit_faster_from_dofs": min(faster) if faster
-                           else None}
-    return result
-
-
-def _figure(runs):
-    plt = pyplot()
-    fig, (ax_t, ax_k) = plt.subplots(1, 2, figsize=(11, 4.2))
-    styles = {("P1-P1", "direct"): "o--", ("P1-P1", "fieldsplit"): "o-",
-              ("P2-P1", "direct"): "s--", ("P2-P1", "fieldsplit"): "s-"}
-    for (element, solver), style in styles.items():
-        rows = [r for r in runs if r["element"] == element and r["solver"] == solver
-                and not r.get("skipped")]
-        if not rows:
+def _speedups(rows) -> dict:
+    """Mechanics wall-time ratios: default against legacy (means of all their runs), each
+    lever on in legacy (legacy / legacy + lever) and off in default (default - lever /
+    default)."""
+    def mean(preset):
+        walls = [r["mechanics_wall_s"] for r in rows if r["lever"] is None
+                 and r["preset"] == preset]
+        return float(np.mean(walls)) if walls else float("nan")
+    legacy, default = mean(LEGACY), mean(DEFAULT)
+    levers = {}
+    for r in rows:
+        if r["lever"] is None:
             continue
-        dofs = np.array([r["dofs"] for r in rows])
-        ax_t.loglog(dofs, [r["wall_s"] for r in rows], style, label=f"{element} {solver}")
-        if solver == "fieldsplit":
-            ax_k.semilogx(dofs, [r["krylov_its_per_newton"] for r in rows], style,
-                          label=element)
-    ax_t.axvline(1e5, color="0.7", lw=0.8)
-    ax_t.set_xlabel("dofs")
-    ax_t.set_ylabel("wall time of the solve [s]")
-    ax_t.legend()
-    ax_t.set_title("U-tube, full activation, one step")
-    ax_k.set_xlabel("dofs")
-    ax_k.set_ylabel("FGMRES iterations per Newton step")
-    ax_k.set_ylim(bottom=0)
-    ax_k.legend()
-    ax_k.set_title("fieldsplit: mesh robustness")
+        entry = levers.setdefault(r["lever"], {})
+        if r["lever_on"]:
+            entry["on_in_legacy"] = legacy / r["mechanics_wall_s"]
+        else:
+            entry["off_in_default"] = r["mechanics_wall_s"] / default
+    return {"legacy_mechanics_wall_s": legacy, "default_mechanics_wall_s": default,
+            "speedup": legacy / default, "levers": levers,
+            "max_peak_u_rel_diff": max(r["peak_u_rel_diff"] for r in rows),
+            "max_probe_u_rel_diff": max(r["probe_u_rel_diff"] for r in rows)}
+
+
+def _figure(rows, result):
+    plt = pyplot()
+    fig, (ax_t, ax_k) = plt.subplots(1, 2, figsize=(13, 4.8))
+    labels = [r["label"] for r in rows]
+    y = np.arange(len(rows))
+    colours = ["0.5" if r["preset"] == LEGACY else "tab:blue" for r in rows]
+    ax_t.barh(y, [r["mechanics_wall_s"] for r in rows], color=colours)
+    for k, r in enumerate(rows):
+        ratio = result["legacy_mechanics_wall_s"] / r["mechanics_wall_s"]
+        ax_t.text(r["mechanics_wall_s"], k, f" {ratio:.2f}x", va="center", fontsize=8)
+    ax_t.set_yticks(y, labels)
+    ax_t.invert_yaxis()
+    ax_t.set_xlabel("mechanics wall time of the window [s]")
+    ax_t.set_title(f"coarse mesentery window: default {result['speedup']:.2f}x faster than "
+                   "legacy")
+    ax_k.barh(y - 0.2, [r["newton_its"] for r in rows], height=0.4, label="Newton")
+    ax_k.barh(y + 0.2, [r["krylov_its"] / 10 for r in rows], height=0.4,
+              label="Krylov / 10")
+    ax_k.barh(y + 0.2, [(r["pc_setup_calls"] or 0) / 10 for r in rows], height=0.15,
+              color="k", label="PCSetUp calls / 10")
+    ax_k.set_yticks(y, [f"{r['peak_u_rel_diff']:.0e}" for r in rows])
+    ax_k.invert_yaxis()
+    ax_k.set_ylabel("peak |u| rel. difference vs legacy")
+    ax_k.set_xlabel("iterations")
+    ax_k.legend(fontsize=8)
     fig.tight_layout()
     return fig

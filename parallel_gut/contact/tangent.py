@@ -7,7 +7,9 @@ adds -M_g P to the Jacobian. :meth:`PartnerTangent.refresh` moves the partner po
 the displacement inside a linearisation, y = P (X + u), so that the residual matches that
 tangent. P is built once per pairing, by :func:`coupling_matrix`, in V's own numbering (for
 the refresh) and in the solver's matrix numbering (for the tangent; the same matrix when
-the two numberings agree). Timer phases ``contact.refresh`` and ``contact.tangent``.
+the two numberings agree). M_g's matrix is allocated once and refilled, the product M_g P
+is formed symbolically once per pairing and numerically at each Jacobian. Timer phases
+``contact.refresh`` and ``contact.tangent``.
 """
 from __future__ import annotations
 
@@ -84,15 +86,18 @@ class PartnerTangent:
             bool(np.array_equal(numbering, surface.own_numbering)), op=MPI.LAND)
         self._work_x, self._work_y = fem.Function(surface.V), fem.Function(surface.V)
         self._forms: dict = {}
+        self._gap_matrices: dict = {}    # M_g per form: pattern allocated once, refilled
         self._matrices: dict = {}
+        self._products: dict = {}        # M_g P per form: symbolic product once per pairing
+        self._masks: dict = {}           # the Dirichlet-row masks
         self.pairing = None
         self.counts = {"refreshes": 0, "tangents": 0}
 
     def set_pairing(self, pairing) -> None:
         """A new search: the cached P go."""
-        for P in self._matrices.values():
+        for P in (*self._matrices.values(), *self._products.values()):
             P.destroy()
-        self._matrices = {}
+        self._matrices, self._products = {}, {}
         self.pairing = pairing
 
     def _matrix(self, sizes, row_start: int, target: bool) -> PETSc.Mat:
@@ -128,6 +133,17 @@ class PartnerTangent:
             partner.x.scatter_forward()
         self.counts["refreshes"] += 1
 
+    def _mask(self, C: PETSc.Mat, bc_global: np.ndarray) -> PETSc.Vec:
+        """1 on C's rows, 0 on the Dirichlet rows ``bc_global`` (cached per row set)."""
+        key = (C.getSizes(), bc_global.tobytes())
+        if key not in self._masks:
+            mask = C.createVecLeft()
+            mask.set(1.0)
+            mask.setValues(bc_global, np.zeros(len(bc_global)))
+            mask.assemble()
+            self._masks[key] = mask
+        return self._masks[key]
+
     def add(self, A: PETSc.Mat, u, test=None, trial=None, bc_dofs=None,
             bc_global=None) -> None:
         """A += -M_g P, Dirichlet rows and columns left untouched; calls A.assemble()."""
@@ -137,24 +153,25 @@ class PartnerTangent:
                 v = test if test is not None else ufl.TestFunction(self.surface.V)
                 du = trial if trial is not None else ufl.TrialFunction(self.surface.V)
                 self._forms[key] = fem.form(self.penalty.gap_stiffness(u, v, du))
-            M = fem.petsc.assemble_matrix(self._forms[key])
+            M = self._gap_matrices.get(key)
+            if M is None:
+                M = self._gap_matrices[key] = fem.petsc.create_matrix(self._forms[key])
+            M.zeroEntries()
+            fem.petsc.assemble_matrix(M, self._forms[key])
             M.assemble()
             P = self._matrix(A.getSizes(), A.getOwnershipRange()[0], True)
-            C = M.matMult(P)
+            C = self._products.get(key)
+            if C is None:      # symbolic and numeric product; later calls numeric only
+                C = self._products[key] = M.matMult(P)
+            else:
+                M.matMult(P, result=C)
             C.scale(-1.0)
             if bc_dofs is not None and len(bc_dofs):
                 bc_dofs = np.asarray(bc_dofs)
                 owned = bc_dofs[bc_dofs < self.surface.n_owned * self.surface.gdim]
                 bc_global = self.numbering.ravel()[owned]
             if bc_global is not None:
-                mask = C.createVecLeft()
-                mask.set(1.0)
-                mask.setValues(np.asarray(bc_global, dtype=PETSc.IntType),
-                               np.zeros(len(bc_global)))
-                mask.assemble()
+                mask = self._mask(C, np.asarray(bc_global, dtype=PETSc.IntType))
                 C.diagonalScale(mask, mask)
-                mask.destroy()
             add_into(A, C)
-            M.destroy()
-            C.destroy()
         self.counts["tangents"] += 1

@@ -2,11 +2,14 @@
 rigid-body near-nullspace on u, and the SNES problem built from them.
 
 The default linear solver is FGMRES preconditioned by a lower Schur-complement fieldsplit on
-(u, p): algebraic multigrid on A (BoomerAMG; or GAMG with the six rigid-body modes as
-near-nullspace), and for the Schur complement S = -zeta L - B A^-1 B^T the matrix
+(u, p): algebraic multigrid on A (GAMG with the six rigid-body modes as near-nullspace; or
+BoomerAMG), rebuilt at every third Jacobian, with Eisenstat-Walker Krylov tolerances; and
+for the Schur complement S = -zeta L - B A^-1 B^T the matrix
 -zeta L - M_p / (2 mu) (M_p the pressure mass matrix, spectrally equivalent to S
 independently of h; it enters only the preconditioning matrix). ``linear_solver = "direct"``
-selects MUMPS LU. Every choice is a ``-mech_*`` option (see SOLVER_OPTIONS).
+selects MUMPS LU, ``"fieldsplit-legacy"`` the configuration before issue 11 (BoomerAMG
+rebuilt at every Newton iteration, FGMRES to 1e-8). Every choice is a ``-mech_*`` option
+(see SOLVER_OPTIONS).
 """
 from __future__ import annotations
 
@@ -15,18 +18,15 @@ from petsc4py import PETSc
 
 from parallel_gut import compat
 from parallel_gut.solvers import SNESProblem
-from parallel_gut.solvers.options import set_defaults
+from parallel_gut.solvers.options import replace_defaults
 
 PREFIX = "mech_"
 
 # Default PETSc options of the linear-solver presets (``-mech_<key>`` overrides any of them).
 # Schur complement (lower factorisation) on (u, p): S is preconditioned by the (p, p) block of
 # the preconditioning matrix, -zeta L - M_p/(2 mu), with SOR; the u block by one AMG V-cycle.
-# BoomerAMG on u is the default because it was the mesh-robust one in our measurements (outer
-# iterations per Newton step grew 1.09-1.18x per refinement on the U-tube and a slab, against
-# 1.14-1.40x for GAMG); "fieldsplit-gamg" uses PETSc's GAMG with the rigid-body modes as
-# near-nullspace instead (faster per iteration at small sizes). The near-nullspace is always
-# attached to the u split, so ``-mech_fieldsplit_u_pc_type gamg`` uses it too.
+# The near-nullspace (rigid-body modes) is always attached to the u split, so any
+# ``-mech_fieldsplit_u_pc_type gamg`` uses it.
 _SCHUR = {
     "ksp_type": "fgmres", "ksp_rtol": 1e-8, "ksp_atol": 1e-12, "ksp_max_it": 1000,
     "ksp_gmres_restart": 200,
@@ -35,15 +35,48 @@ _SCHUR = {
     "fieldsplit_u_ksp_type": "preonly",
     "fieldsplit_p_ksp_type": "preonly", "fieldsplit_p_pc_type": "sor",
 }
+_BOOMERAMG = {"fieldsplit_u_pc_type": "hypre", "fieldsplit_u_pc_hypre_type": "boomeramg"}
+_GAMG = {"fieldsplit_u_pc_type": "gamg", "fieldsplit_u_pc_gamg_type": "agg",
+         "fieldsplit_u_pc_gamg_threshold": 0.01, "fieldsplit_u_pc_gamg_square_graph": 1,
+         "fieldsplit_u_mg_levels_ksp_type": "chebyshev",
+         "fieldsplit_u_mg_levels_pc_type": "jacobi", "fieldsplit_u_mg_levels_ksp_max_it": 4}
+# The fast Newton-Krylov loop (``bench mechanics-solvers`` measures each part with and
+# without on the coarse mesentery window; docs/mechanics.md):
+# - inexact Newton: Eisenstat-Walker forcing terms, capped at 1e-2 and starting at 1e-3
+#   (PETSc's defaults 0.3/0.9 cost extra Newton iterations, and one Jacobian assembly
+#   costs as much as 10-40 FGMRES iterations); the SNES still stops at the same
+#   snes_rtol/atol;
+# - the preconditioner (AMG hierarchy, Schur blocks) rebuilt at every third Jacobian, also
+#   across Newton solves and load steps (FGMRES always applies the current Jacobian);
+# - GAMG with the rigid-body modes on u: 2-4x cheaper per V-cycle than BoomerAMG's
+#   defaults here, with as many iterations.
+_FAST = {"snes_ksp_ew": 1, "snes_ksp_ew_rtol0": 1e-3, "snes_ksp_ew_rtolmax": 1e-2,
+         "snes_lag_preconditioner": 3, "snes_lag_preconditioner_persists": 1}
+# BoomerAMG for 3-D elasticity: HMIS coarsening, ext+i interpolation, strong threshold 0.5,
+# at most 4 interpolation weights per row, nodal (3-component) coarsening.
+_BOOMERAMG_ELASTICITY = {
+    **_BOOMERAMG, "fieldsplit_u_pc_hypre_boomeramg_coarsen_type": "HMIS",
+    "fieldsplit_u_pc_hypre_boomeramg_interp_type": "ext+i",
+    "fieldsplit_u_pc_hypre_boomeramg_strong_threshold": 0.5,
+    "fieldsplit_u_pc_hypre_boomeramg_P_max": 4,
+    "fieldsplit_u_pc_hypre_boomeramg_nodal_coarsen": 1}
+# What SNESProblem would default to anyway; named here so that switching presets in one
+# process (tests, benchmarks) also resets them.
+SNES_DEFAULTS = {"snes_type": "newtonls", "snes_linesearch_type": "bt", "snes_rtol": 1e-9,
+                 "snes_atol": 1e-10, "snes_max_it": 30}
+# ``pmat_reuse_pattern`` (package option, not PETSc's): the preconditioning matrix
+# P = J + M_p follows J's pattern with array copies (see SNESProblem); 0 gives the
+# row-by-row copy and AXPY of every Jacobian of the legacy configuration.
 SOLVER_OPTIONS = {
     "direct": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"},
-    "fieldsplit": {**_SCHUR, "fieldsplit_u_pc_type": "hypre",
-                   "fieldsplit_u_pc_hypre_type": "boomeramg"},
-    "fieldsplit-gamg": {
-        **_SCHUR, "fieldsplit_u_pc_type": "gamg", "fieldsplit_u_pc_gamg_type": "agg",
-        "fieldsplit_u_pc_gamg_threshold": 0.01, "fieldsplit_u_pc_gamg_square_graph": 1,
-        "fieldsplit_u_mg_levels_ksp_type": "chebyshev",
-        "fieldsplit_u_mg_levels_pc_type": "jacobi", "fieldsplit_u_mg_levels_ksp_max_it": 4},
+    "fieldsplit": {**_SCHUR, **_GAMG, **_FAST},
+    "fieldsplit-boomeramg": {**_SCHUR, **_BOOMERAMG_ELASTICITY, **_FAST},
+    "fieldsplit-gamg": {**_SCHUR, **_GAMG},
+    # the default until issue 11: BoomerAMG with its defaults (the mesh-robust one in our
+    # measurements: outer iterations per Newton step grew 1.09-1.18x per refinement on the
+    # U-tube and a slab, against 1.14-1.40x for GAMG), rebuilt at every Newton iteration,
+    # FGMRES to 1e-8 at every iteration
+    "fieldsplit-legacy": {**_SCHUR, **_BOOMERAMG, "pmat_reuse_pattern": 0},
 }
 
 
@@ -114,8 +147,8 @@ def snes_problem(forms, state, bcs, spaces, linear_solver: str, prefix: str = PR
     """The SNES problem for ``forms`` (:class:`~parallel_gut.mechanics.forms.MechanicsForms`)
     with the ``linear_solver`` preset as defaults; with a fieldsplit PC (by the preset or the
     user's ``-<prefix>pc_type``), the splits and the pressure mass in the preconditioner."""
-    defaults = dict(SOLVER_OPTIONS[linear_solver])
-    set_defaults(prefix, defaults)
+    defaults = {**SNES_DEFAULTS, **SOLVER_OPTIONS[linear_solver]}
+    replace_defaults(prefix, defaults)
     fieldsplit = None
     if PETSc.Options().getString(prefix + "pc_type", "") == "fieldsplit":
         fieldsplit = FieldSplit(spaces, state.function_space.mesh.comm)

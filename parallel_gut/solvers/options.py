@@ -27,6 +27,19 @@ def set_defaults(prefix: str, defaults: dict) -> None:
             _DEFAULTED[name] = opts.getString(name)
 
 
+def replace_defaults(prefix: str, defaults: dict) -> None:
+    """:func:`set_defaults`, after removing the package's earlier defaults under ``prefix``
+    that ``defaults`` does not name (a preset's options must not linger into the next
+    preset's solver in the same process); the user's values stay."""
+    opts = PETSc.Options()
+    for name in [n for n in _DEFAULTED if n.startswith(prefix) and n[len(prefix):] not in
+                 defaults]:
+        if opts.hasName(name) and opts.getString(name) == _DEFAULTED[name]:
+            opts.delValue(name)
+        del _DEFAULTED[name]
+    set_defaults(prefix, defaults)
+
+
 @contextmanager
 def temporary(options: dict):
     """Set ``options`` (full names, no leading dash) for the block, as if the user had given

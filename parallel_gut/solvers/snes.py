@@ -63,7 +63,8 @@ class SNESProblem:
         self.b = fem.petsc.create_vector(self.L)
         self.A = fem.petsc.create_matrix(self.a)
         self.x = compat.petsc_vec(state).copy()
-        self.P = self.M_pc = None
+        self.P = self.M_pc = self._M_in_P = None
+        self._P_nnz = None
         if pc_addition is not None:  # assembled once; BC rows/columns zero
             self.M_pc = fem.petsc.assemble_matrix(fem.form(pc_addition), bcs=self.bcs,
                                                   diagonal=0.0)
@@ -79,6 +80,8 @@ class SNESProblem:
         set_defaults(prefix, {"snes_type": "newtonls", "snes_linesearch_type": "bt",
                               "snes_rtol": 1e-9, "snes_atol": 1e-10, "snes_max_it": 30,
                               "ksp_type": "preonly", "pc_type": "lu", **(defaults or {})})
+        # package option: P = J + M follows J's pattern by array copies (0: row by row)
+        self._reuse_pattern = PETSc.Options().getBool(prefix + "pmat_reuse_pattern", True)
         self.snes = snes = PETSc.SNES().create(state.function_space.mesh.comm)
         snes.setOptionsPrefix(prefix)
         snes.setFunction(self._residual, self.b)
@@ -119,12 +122,33 @@ class SNESProblem:
             self._after_jacobian_assembly(A)
             self._rebuild_pc_if_pattern_changed(A)
         if self.M_pc is not None and P.handle != A.handle:
-            if self._after_jacobian_assembly is None:
-                A.copy(P, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
-            else:  # the hook may have added nonzeros to A
+            if self._reuse_pattern:
+                self._update_pc_matrix(A, P)
+            else:  # row by row, every time
                 P.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
                 A.copy(P, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
-            P.axpy(1.0, self.M_pc, structure=PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
+                P.axpy(1.0, self.M_pc, structure=PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
+
+    def _update_pc_matrix(self, A, P) -> None:
+        """P = A + M_pc. A's pattern only grows (zeroEntries keeps it; a hook may add
+        nonzeros), and P follows it: only when A's pattern changed is A copied into P row by
+        row (DIFFERENT_NONZERO_PATTERN, which merges A's pattern into P's) and M_pc expanded
+        into that pattern; otherwise both are plain array operations on equal patterns
+        (SAME_NONZERO_PATTERN), not the row-by-row MatCopy/MatAXPY of every iteration."""
+        same = PETSc.Mat.Structure.SAME_NONZERO_PATTERN
+        nnz = A.getInfo()["nz_used"]          # global sum: the same decision on every rank
+        if self._M_in_P is None or nnz != self._P_nnz or P.getInfo()["nz_used"] != nnz:
+            P.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
+            A.copy(P, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
+            if self._M_in_P is not None:
+                self._M_in_P.destroy()
+            self._M_in_P = P.duplicate(copy=False)      # P's pattern, zero values
+            self._M_in_P.axpy(1.0, self.M_pc,
+                              structure=PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
+            self._P_nnz = nnz
+        else:
+            A.copy(P, structure=same)
+        P.axpy(1.0, self._M_in_P, structure=same)
 
     def _rebuild_pc_if_pattern_changed(self, A) -> None:
         """A hook that added nonzeros changes A's pattern; PCFieldSplit (PETSc 3.22) would
