@@ -41,7 +41,9 @@ def mesh_key(cfg: GeometryConfig) -> str:
                "zones": [dataclasses.asdict(z) for z in cfg.zones],
                "gmsh": getattr(gmsh, "__version__", "?"), "format": 2}
     digest = hashlib.sha1(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:12]
-    return f"u-tube-{digest}"
+    # the kind as prefix: a straight tube and a U-tube of the same parameters differ
+    # (U-tube keys are unchanged: existing caches and warm-ups stay valid)
+    return f"{cfg.kind}-{digest}"
 
 
 def cached(folder: Path) -> bool:
