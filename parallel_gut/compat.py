@@ -152,3 +152,23 @@ def orthonormalize(vectors) -> None:
         for y in vectors[:i]:
             x.axpy(-x.dot(y), y)
         x.normalize()
+
+
+def meshtags_from_input(mesh, dim: int, entities: np.ndarray, values: np.ndarray):
+    """MeshTags of ``mesh`` from entities given by the input indices of their nodes (any rank
+    may hold any entity; each entity once over all ranks), as gmshio does it."""
+    entities = np.ascontiguousarray(entities, dtype=np.int64).reshape(-1, dim + 1)
+    values = np.ascontiguousarray(values, dtype=np.int32)
+    if NEW_API:  # pragma: no cover - exercised inside the Debian 13 root
+        from dolfinx.graph import adjacencylist
+        from dolfinx.io.utils import distribute_entity_data
+        local, local_values = distribute_entity_data(mesh, dim, entities, values)
+        adjacency = adjacencylist(local)
+    else:
+        local, local_values = dolfinx.cpp.io.distribute_entity_data(mesh._mesh, dim, entities,
+                                                                    values)
+        adjacency = dolfinx.cpp.graph.AdjacencyList_int32(local)
+    mesh.topology.create_connectivity(dim, 0)
+    mesh.topology.create_connectivity(dim, mesh.topology.dim)
+    return dolfinx.mesh.meshtags_from_entities(mesh, dim, adjacency,
+                                               local_values.astype(np.int32, copy=False))
