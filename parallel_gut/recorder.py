@@ -26,10 +26,13 @@ from dolfinx import fem
 
 from parallel_gut.config import Config
 from parallel_gut.io.probes import PointProbes
-from parallel_gut.post import analysis
+from parallel_gut.mechanics import pressure
+from parallel_gut.post import analysis, zones
 
 #: interpenetration max(-g) beyond this fraction of the contact facet size h is a violation
 PENETRATION_TOLERANCE_H = 0.01
+#: the fine probe table: EP quantities after every EP step, mechanics at coupling times
+TRACES = "traces.csv"
 #: incompressibility defect ||J - 1||_L2 / |Omega|^(1/2) beyond this is a violation (the
 #: coarse default scene peaks at 0.069: docs/stability.md)
 VOLUME_DEFECT_BOUND = 0.1
@@ -95,24 +98,46 @@ class Recorder:
             self.fields += mechanics.output_functions()
             self._quantities.append(("u", lambda: self.probes.evaluate(
                 mechanics.displacement_out)))
-            self._quantities.append(("pressure", lambda: self.probes.evaluate(
-                mechanics.pressure_out)))
+            # the paper's hydrostatic pressure p + 2 mu (mechanics/pressure.py)
+            self._quantities.append(("pressure", lambda: pressure.paper_pressure_at(
+                self.probes, mechanics)))
         self.columns = [f"{name}.{q}" for name in self.names for q in self._column_names()]
         self.history, self.series, self.times = [], [], []
         self.peaks = {"peak_displacement_cm": 0.0, "smallest_gap_cm": float("inf"),
                       "peak_contact_pressure_kPa": 0.0}
         self.violations = {}    # kind -> {first_time_s, worst, tolerance, outputs, message}
+        self.zones = zones.ZoneResults(domain, mechanics, [contact])  # results.zones
         self._rank = domain.mesh.comm.rank
+        self._output = None     # the RunOutput of open(), which trace() writes to
 
     def _column_names(self):
         for name, _ in self._quantities:
             yield from (("u_x", "u_y", "u_z") if name == "u" else (name,))
 
     def open(self, output) -> None:
-        """Start the run's field and probe files."""
+        """Start the run's field and probe files (and traces.csv: :meth:`trace`)."""
         if self.cfg.output.fields:
             output.open_fields(self.domain.mesh, self.fields)
         output.open_probes(self.columns)
+        self._output = output
+        if self.cfg.output.traces and self._quantities:
+            output.open_probes(self.columns, TRACES)
+
+    def trace(self, t: float, mechanics: bool) -> None:
+        """A row of traces.csv at ``t``: the SMC potential at the probes (the EP's output
+        must be current), and u and pressure when ``mechanics`` (a coupling time; NaN in
+        between, where the mechanics is not solved). Collective; no-op without traces."""
+        if self._output is None or not self.cfg.output.traces or not self._quantities:
+            return
+        if mechanics and self.mechanics is not None:
+            self.mechanics.update_outputs()
+        blocks = []
+        for name, evaluate in self._quantities:
+            if name == "smc_potential" or mechanics:
+                blocks.append(evaluate())
+            else:
+                blocks.append(np.full((len(self.names), 3 if name == "u" else 1), np.nan))
+        self._output.write_probes(t, np.hstack(blocks).ravel(), TRACES)
 
     def record(self, output, t: float, report=None) -> None:
         """Probe values, fields and diagnostics at time ``t``; collective."""
@@ -128,6 +153,7 @@ class Recorder:
         output.write_fields(t)
         if self.mechanics is not None:
             self.history.append(self._diagnostics(t, report))
+        self.zones.record()
 
     def _diagnostics(self, t: float, report) -> dict:
         mech, contact, peaks = self.mechanics, self.contact, self.peaks
@@ -217,6 +243,9 @@ class Recorder:
             results["peak_displacement_cm"] = self.peaks["peak_displacement_cm"]
             results["peak_volume_defect"] = max(
                 (h["volume_defect"] for h in self.history), default=0.0)
+        results["zones"] = self.zones.results(
+            integrator.activation.times if ep is not None else None,
+            ep.V if ep is not None else None)
         if self.contact is not None:
             gap = self.peaks["smallest_gap_cm"]
             results["smallest_gap_cm"] = gap if np.isfinite(gap) else None

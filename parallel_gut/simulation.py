@@ -16,6 +16,7 @@ Data flow of one step (docs/architecture.md has the diagram):
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import resource
@@ -58,6 +59,9 @@ def build(cfg: Config, comm=MPI.COMM_WORLD, timer: Timer | None = None) -> Simul
     physics = set(cfg.scene.physics)
     with timer.phase("geometry"):
         domain = mesh.build(cfg.geometry, comm)
+        if "mechanics" in physics and cfg.mechanics.constriction.enabled:  # hernia ring
+            from parallel_gut.mechanics.constriction import with_lumen_halves
+            domain = with_lumen_halves(domain)
     with timer.phase("setup"):
         ep = integrator = mechanics = contact = None
         if "ep" in physics:
@@ -82,11 +86,19 @@ def _self_contact(cfg: Config, domain, spaces, timer):
     automatic penalty scales with E = 6 mu (incompressible, Psi = mu (I1 - 3))."""
     from parallel_gut.contact import SelfContact
     from parallel_gut.mesh.tags import CONTACT_1, CONTACT_2
-    return SelfContact(domain.mesh, domain.facet_tags, (CONTACT_1, CONTACT_2),
-                       spaces.displacement_space, cfg.contact,
-                       stiffness_kPa=6.0 * cfg.mechanics.material.healthy.mu_kPa,
-                       jacobian_numbering=spaces.displacement_jacobian_numbering(),
-                       timer=timer)
+    walls = SelfContact(domain.mesh, domain.facet_tags, (CONTACT_1, CONTACT_2),
+                        spaces.displacement_space, cfg.contact,
+                        stiffness_kPa=6.0 * cfg.mechanics.material.healthy.mu_kPa,
+                        jacobian_numbering=spaces.displacement_jacobian_numbering(),
+                        timer=timer)
+    ring = cfg.mechanics.constriction
+    if not (ring.enabled and ring.lumen_contact):
+        return walls
+    from parallel_gut.contact.self_contact import ContactPairs   # + the hernia's closed lumen
+    from parallel_gut.mechanics.constriction import lumen_contact
+    return ContactPairs({"walls": walls, "lumen": lumen_contact(
+        domain, spaces, cfg.contact, ring, 6.0 * cfg.mechanics.material.healthy.mu_kPa, timer)},
+        cfg=dataclasses.replace(cfg.contact, max_pairing_iterations=ring.pairing_rounds))
 
 
 # --------------------------------------------------------------------------------------------
@@ -100,22 +112,40 @@ def advance(sim: Simulation, t: float, t_output: float, stop=None):
     guards.keep_last_good(sim, t)
     while t < t_output - 1e-12:
         t_mech = sim.coupling.next_time(t, t_output)
-        # 1. Electrophysiology: PETSc TS (or splitting) up to the next mechanics time.
+        # 1. Electrophysiology: PETSc TS (or splitting) up to the next mechanics time, the
+        #    SMC potential traced at the probes after every EP step on the way.
         if sim.ep is not None:
-            with sim.timer.phase("ep"):
-                sim.integrator.advance(t_mech)
-                sim.integrator.sync()
-                sim.ep.update_outputs()
+            for t_ep in _ep_stops(sim, t, t_mech):
+                with sim.timer.phase("ep"):
+                    sim.integrator.advance(t_ep)
+                    sim.integrator.sync()
+                    sim.ep.update_outputs()
+                if t_ep < t_mech - 1e-12:
+                    with sim.timer.phase("output"):
+                        sim.recorder.trace(t_ep, mechanics=False)
             guards.check_ep(sim, t_mech)
         # 2. Activation from the SMC potential (or prescribed), 3. mechanics (SNES) with
         #    springs and self-contact -- only when the activation moved.
         if sim.mechanics is not None:
             with sim.timer.phase("mechanics"):
                 report = _mechanics_step(sim, t, t_mech) or report
+        with sim.timer.phase("output"):
+            sim.recorder.trace(t_mech, mechanics=sim.mechanics is not None)
         t = t_mech
         if stop is not None and t < t_output - 1e-12 and stop():
             break
     return t, report
+
+
+def _ep_stops(sim: Simulation, t: float, t_mech: float) -> list[float]:
+    """Where the EP stops on its way from ``t`` to ``t_mech``: after every EP step when the
+    probes are traced (``output.traces``; a fixed-step integrator takes the same steps
+    either way), else only at ``t_mech``."""
+    dt = sim.cfg.ep.dt_s
+    n = int(round((t_mech - t) / dt))
+    if not sim.cfg.output.traces or n <= 1:
+        return [t_mech]
+    return [t + k * dt for k in range(1, n)] + [t_mech]
 
 
 def _mechanics_step(sim: Simulation, t: float, t_next: float):
@@ -182,6 +212,10 @@ def _run_in(sim: Simulation, output: RunOutput, restart, origin: float, state: d
                 state["warmup"] = {"reused": False, "continued_from_s": t_start}
         state["t_start"] = t_start = origin
         sim.integrator.activation.reset()  # activation times of the coupled window only
+    ring = sim.mechanics.forms.ring if sim.mechanics is not None else None
+    if ring is not None:  # the hernia ring closes before the coupled window starts
+        with timer.phase("mechanics"):
+            ring.close(sim.mechanics) if t_start <= origin + 1e-12 else ring.set_closed()
     if stop():
         raise signals.StopRequested(t_start)
 

@@ -270,9 +270,10 @@ def _run_with_file_size_limit(args, cwd, limit: int, ranks: int = 1):
 
 @pytest.mark.parametrize("ranks", [1, pytest.param(2, marks=[pytest.mark.mpi, NESTED])])
 def test_a_full_disk_during_the_run_keeps_the_earlier_results(tmp_path, ranks):
-    """probes.csv outgrows the limit mid-run (1000 lumen probes, 20 KB per output line):
-    exit 2, one error line naming the file system's complaint, no partial directory, and
-    the earlier complete run in DIR untouched."""
+    """The probe tables outgrow the limit mid-run (1000 lumen probes, 20 KB per line; the
+    traces, a line per EP step, fill first): exit 2, one error line naming the file and the
+    file system's complaint, no partial directory, and the earlier complete run in DIR
+    untouched."""
     out = tmp_path / "run"
     _earlier_run(out)
     args = [SCENE, "--set", "time.end_time_s=2", "--set", "output.fields=false",
@@ -281,7 +282,7 @@ def test_a_full_disk_during_the_run_keeps_the_earlier_results(tmp_path, ranks):
     assert result.returncode == 2, result.stderr[-3000:]
     errors = _error_lines(result.stderr)
     assert len(errors) == 1 and "File too large" in errors[0] and str(out) in errors[0], errors
-    assert "probes.csv" in errors[0]
+    assert "traces.csv" in errors[0] or "probes.csv" in errors[0]
     assert "Traceback" not in result.stderr
     assert (out / "summary.json").read_text() == '{"earlier": true}'
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]

@@ -81,6 +81,9 @@ class SelfContact:
     contact.update (whole search), contact.search, contact.exchange, contact.refresh,
     contact.tangent."""
 
+    #: surfaces of :meth:`surface_data` (0 and 1), as ContactPairs.n_surfaces
+    n_surfaces = 2
+
     def __init__(self, mesh, facet_tags, surface_tags=(CONTACT_1, CONTACT_2), V_positions=None,
                  cfg: ContactConfig | None = None, stiffness_kPa: float | None = None,
                  cell_size_cm: float | None = None, *, jacobian_numbering=None,
@@ -209,5 +212,105 @@ class SelfContact:
             "update_wall_total_s": total("contact.update"),
             "refresh_wall_total_s": total("contact.refresh"),
             "tangent_wall_total_s": total("contact.tangent"),
-            **self.search.counts, **self.tangent.counts})
+            **self.search.counts, **self.search.per_rank_counts(), **self.tangent.counts})
+        return stats
+
+
+class ContactPairs:
+    """Several contact pairs on one displacement space as one
+    :class:`~parallel_gut.contact.protocol.ContactModel` (e.g. the facing walls and the closed
+    lumen of a hernia, mechanics/constriction.py).
+
+    ``pairs``: {name: SelfContact}, the first the primary pair, whose ``cfg`` the contact
+    loop reads (when to search, pairing rounds, Uzawa). The residual is the sum of the
+    pairs' terms; each search, refresh, partner tangent and Uzawa step runs on every pair.
+    :meth:`stats` gives the pairs' diagnostics reduced over the pairs (smallest gap, largest
+    penetration and pressure, point counts; ``h_cm`` the smallest facet size, so that the
+    penetration tolerance of 1 % of h holds for every pair) and each pair's own under
+    ``"pairs"``. ``cfg``: the settings the contact loop reads, default the first pair's.
+    Surfaces are numbered over the pairs: 2 k and 2 k + 1 are pair k's
+    (:meth:`surface_data`). Checkpoint keys: the first pair's as they are, the others'
+    prefixed with ``<name>_``."""
+
+    def __init__(self, pairs: dict, cfg: ContactConfig | None = None):
+        if not pairs:
+            raise ValueError("ContactPairs needs at least one pair")
+        self.names, self.pairs = list(pairs), list(pairs.values())
+        first = self.pairs[0]
+        self.cfg = cfg or first.cfg
+        self.comm, self.V = first.comm, first.V
+        self.n_surfaces = 2 * len(self.pairs)
+
+    def pair(self, name: str) -> SelfContact:
+        return self.pairs[self.names.index(name)]
+
+    al_tolerance = property(lambda self: min(p.al_tolerance for p in self.pairs))
+    K0 = property(lambda self: self.pairs[0].K0)
+    h = property(lambda self: min(p.h for p in self.pairs))
+
+    def residual(self, u, v):
+        terms = [p.residual(u, v) for p in self.pairs]
+        return sum(terms[1:], terms[0])
+
+    def update(self, displacement) -> None:
+        for p in self.pairs:
+            p.update(displacement)
+
+    def refresh_partners(self, displacement) -> None:
+        for p in self.pairs:
+            p.refresh_partners(displacement)
+
+    def add_partner_tangent(self, A, u, test=None, trial=None, bc_global=None) -> None:
+        for p in self.pairs:
+            p.add_partner_tangent(A, u, test=test, trial=trial, bc_global=bc_global)
+
+    def multiplier_change(self) -> float:
+        return max(p.multiplier_change() for p in self.pairs)
+
+    def update_multipliers(self) -> None:
+        for p in self.pairs:
+            p.update_multipliers()
+
+    def _prefix(self, k: int) -> str:
+        return "" if k == 0 else f"{self.names[k]}_"
+
+    def checkpoint_arrays(self) -> dict:
+        arrays = {}
+        for k, p in enumerate(self.pairs):
+            arrays.update({self._prefix(k) + key: v for key, v in p.checkpoint_arrays().items()})
+        return arrays
+
+    def restore_arrays(self, arrays) -> None:
+        for k, p in enumerate(self.pairs):
+            prefix = self._prefix(k)
+            if not prefix:
+                p.restore_arrays(arrays)
+            elif hasattr(arrays, "sub"):       # a checkpoint read back (io.checkpoint)
+                p.restore_arrays(arrays.sub(prefix))
+            else:                              # a dict of checkpoint_arrays()
+                p.restore_arrays({key[len(prefix):]: v for key, v in arrays.items()
+                                  if key.startswith(prefix)})
+
+    def positions(self) -> np.ndarray:
+        return self.pairs[0].positions()
+
+    def surface_data(self, surface: int) -> dict:
+        """Owned points of surface ``surface`` (0 .. n_surfaces - 1; 2 k, 2 k + 1: pair k)."""
+        return self.pairs[surface // 2].surface_data(surface % 2)
+
+    def stats(self) -> dict:
+        """The pairs' diagnostics reduced over the pairs, each pair's under "pairs";
+        collective."""
+        each = {name: p.stats() for name, p in zip(self.names, self.pairs)}
+        stats = dict(each[self.names[0]])
+        gaps = [s["smallest_gap_cm"] for s in each.values() if s["smallest_gap_cm"] is not None]
+        stats.update({
+            "smallest_gap_cm": min(gaps) if gaps else None,
+            "max_penetration_cm": max(s["max_penetration_cm"] for s in each.values()),
+            "max_violation_cm": max(s["max_violation_cm"] for s in each.values()),
+            "max_pressure_kPa": max(s["max_pressure_kPa"] for s in each.values()),
+            "paired_points": sum(s["paired_points"] for s in each.values()),
+            "active_points": sum(s["active_points"] for s in each.values()),
+            "h_cm": min(s["h_cm"] for s in each.values()),
+            "pairs": each})
         return stats

@@ -134,7 +134,7 @@ class RunOutput:
         self.dir = self.final.with_name(self.final.name + ".partial")
         self._xdmf = None
         self._fields = []
-        self._csv = None
+        self._csv = {}           # probe tables by file name (rank 0)
         self._t0 = time.perf_counter()
         check_writable(self.final, comm)
         error = None
@@ -173,27 +173,30 @@ class RunOutput:
             _agree(self.comm, error, self._failed(f"the fields at t = {t:g} s"), root=None)
 
     # probes -----------------------------------------------------------------------------
-    def open_probes(self, columns: list[str]) -> None:
-        """Start probes.csv (rank 0 writes it). Collective, as is :meth:`write_probes`."""
+    def open_probes(self, columns: list[str], name: str = "probes.csv") -> None:
+        """Start the probe table ``name`` (rank 0 writes it). Collective, as is
+        :meth:`write_probes`."""
         error = None
         if self.comm.rank == 0:
             try:
-                self._csv = open(self.dir / "probes.csv", "w")
-                self._csv.write(",".join(["t"] + columns) + "\n")
-                self._csv.flush()
+                self._csv[name] = open(self.dir / name, "w")
+                self._csv[name].write(",".join(["t"] + columns) + "\n")
+                self._csv[name].flush()
             except OSError as err:
                 error = _describe(err)
-        _agree(self.comm, error, self._failed("probes.csv"))
+        _agree(self.comm, error, self._failed(name))
 
-    def write_probes(self, t: float, values) -> None:
+    def write_probes(self, t: float, values, name: str = "probes.csv") -> None:
+        """One row of the probe table ``name`` (NaN as ``nan``)."""
         error = None
-        if self._csv is not None:
+        if name in self._csv:
             try:
-                self._csv.write(",".join([f"{t:.6g}"] + [f"{v:.15g}" for v in values]) + "\n")
-                self._csv.flush()
+                self._csv[name].write(",".join([f"{t:.6g}"] + [f"{v:.15g}" for v in values])
+                                      + "\n")
+                self._csv[name].flush()
             except OSError as err:
                 error = _describe(err)
-        _agree(self.comm, error, self._failed(f"probes.csv at t = {t:g} s"))
+        _agree(self.comm, error, self._failed(f"{name} at t = {t:g} s"))
 
     # progress ---------------------------------------------------------------------------
     def progress(self, t: float, t_end: float, steps: int, extra: str = "",
@@ -212,9 +215,9 @@ class RunOutput:
         if self._xdmf is not None:
             self._xdmf.close()
             self._xdmf = None
-        if self._csv is not None:
-            self._csv.close()
-            self._csv = None
+        for fh in self._csv.values():
+            fh.close()
+        self._csv = {}
 
     def path(self, name: str) -> Path:
         """Where to write an extra file of this run (inside the partial directory)."""

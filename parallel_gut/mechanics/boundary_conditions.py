@@ -17,8 +17,14 @@ r"""Boundary conditions of the wall (paper Sec. 4.1-4.4): ends, mesentery, adhes
   tangent from +z. theta - theta0 is taken in (-pi, pi] (angles wrap; the paper's theta0 = 0
   never needs it). R is not given in the paper: default the outer radius, so that the
   radial factor is 1 on the outer surface.
-* Adhesions (paper eq. robequA): + int eta_a (F^-T (u - u_ref)) . v dA, u_ref = 0, on the
-  outer wall (OUTER and the contact strips) of the cells tagged "adhesion".
+* Adhesions (paper eq. robequA): + int eta_a (F^-T (u - u_ref)) . v dA on the outer wall
+  (OUTER and the contact strips) of the cells tagged "adhesion". u_ref is the paper's
+  u_ref = 0 (``adhesion_reference = 'rest'``), or the bound configuration ('bound',
+  :func:`adhesion_reference`): the band translated towards the facing limb until the facing
+  walls' gap is ``adhesion_bound_gap_cm``. The springs then pull the band's walls onto each
+  other and the self-contact keeps them from crossing: the walls stay attached, pressed
+  together by the springs (the paper's "slight constant pressure ... forcing the intestinal
+  walls to remain in contact", Sec. 4.5). docs/model.md, "Zones and the adhesion".
 * Lumen (optional): follower pressure p_0 [kPa] acting on the deformed lumen surface,
   traction -p_0 J F^-T N (N the outward normal of the wall, pointing into the lumen), i.e.
   the residual term + int_lumen p_0 J (F^-T N) . v dA; p_0 > 0 inflates.
@@ -103,11 +109,52 @@ def zone_indicator(mesh, cell_tags, zone_id: int) -> fem.Function:
     return chi
 
 
+def adhesion_reference(domain, V, p: RobinConfig):
+    """u_ref of the adhesion springs on the displacement space ``V``: None for 'rest'
+    (u_ref = 0); for 'bound' the Function that translates every node of an adhesion band on
+    a straight limb towards the facing limb by (g_rest - g_bound)/2, g_rest = the distance
+    between the two limbs' centrelines there minus twice the outer radius, g_bound =
+    ``adhesion_bound_gap_cm``: the two facing bands, moved half-way each, meet at that gap.
+    The direction and distance come from the centreline, so any limb spacing or bend works."""
+    if p.adhesion_reference == "rest":
+        return None
+    from parallel_gut.mesh.domain import GeometryError, zone_intervals
+    if domain.kind != "u-tube":
+        raise GeometryError("mechanics.robin.adhesion_reference = 'bound' needs the U-tube "
+                            "(two facing limbs)")
+    line = domain.centreline
+    r_out = domain.config.tube.outer_radius_cm
+    bands = [(s0, s1) for kind, s0, s1 in zone_intervals(domain.config.zones, line)
+             if kind == "adhesion"]
+    X = V.tabulate_dof_coordinates()
+    where = line.locate(X)
+    s, foot = where["s"], where["foot"]
+    u_ref = fem.Function(V, name="adhesion_reference")
+    values = u_ref.x.array.reshape(-1, 3)
+    tol = 1e-9 * max(1.0, line.length)
+    for name, other in (("A", "B"), ("B", "A")):
+        _, lo, hi = line.limb(name)
+        in_band = np.zeros(len(s), dtype=bool)
+        for s0, s1 in bands:
+            in_band |= (s >= s0 - tol) & (s <= s1 + tol)
+        nodes = np.flatnonzero(in_band & (s >= lo - tol) & (s <= hi + tol))
+        if len(nodes) == 0:
+            continue
+        other_line = line.limb(other)[0]
+        _, facing_foot, _ = other_line.closest(foot[nodes])
+        across = facing_foot - foot[nodes]
+        spacing = np.linalg.norm(across, axis=1)
+        shift = 0.5 * np.maximum(spacing - 2.0 * r_out - p.adhesion_bound_gap_cm, 0.0)
+        values[nodes] = (shift / spacing)[:, None] * across
+    u_ref.x.scatter_forward()
+    return u_ref
+
+
 # --------------------------------------------------------------------------------------------
 # Residual terms
 def spring_residual(stiffness, F, u, v, ds):
-    """+ int stiffness (F^-T u) . v dA: the Robin/adhesion springs (u_ref = 0) in the
-    residual."""
+    """+ int stiffness (F^-T u) . v dA: the Robin/adhesion springs in the residual (``u``:
+    the displacement, or u - u_ref for springs towards a reference)."""
     return stiffness * ufl.dot(ufl.inv(F).T * u, v) * ds
 
 

@@ -6,8 +6,9 @@ For the state w = (u, p) and all (v, q):
     R = d/dw [int Psi(F_e) dX - int p (J - 1) dX][v, q]     elastic energy, incompressibility
         - int zeta grad p . grad q dX                        Brezzi-Pitkaranta (P1-P1)
         + int_Gamma eta F^-T u . v dA                         mesentery (Robin) springs
-        + int_adh eta_a F^-T u . v dA                         adhesion springs
+        + int_adh eta_a F^-T (u - u_ref) . v dA               adhesion springs
         + int_lumen p_0 J F^-T N . v dA                       lumen follower pressure
+        [+ ring.residual(F, u, v, ds)]                        hernia ring, abdomen springs
         [+ contact.residual(u, v)]                            self-contact
 
 The q-equation is the paper's times -1, which makes the Jacobian symmetric,
@@ -25,7 +26,7 @@ from mpi4py import MPI
 from parallel_gut.config import MechanicsConfig
 from parallel_gut.mechanics import boundary_conditions as bc
 from parallel_gut.mechanics import kinematics as kin
-from parallel_gut.mesh.tags import CONTACT_1, CONTACT_2, LUMEN, OUTER, ZONE_ID
+from parallel_gut.mesh.tags import CONTACT_1, CONTACT_2, LUMEN_TAGS, OUTER, ZONE_ID
 
 
 @dataclass
@@ -43,6 +44,7 @@ class MechanicsForms:
     adhesion: object            # DG0 indicator of the adhesion zone
     dx: ufl.Measure
     ds: ufl.Measure
+    ring: object = None         # the hernia ring (mechanics/constriction.py) or None
 
 
 def measures(mesh, facet_tags, cfg: MechanicsConfig) -> tuple[ufl.Measure, ufl.Measure]:
@@ -89,15 +91,17 @@ def robin_residual(eta, F, u, v, ds, on_contact_surfaces: bool):
     return bc.spring_residual(eta, F, u, v, ds(tags))
 
 
-def adhesion_residual(eta_adhesion: float, indicator, F, u, v, ds):
-    """Adhesion springs on the outer wall (contact strips included) of the adhesion zone."""
-    return bc.spring_residual(eta_adhesion * indicator, F, u, v,
-                              ds((OUTER, CONTACT_1, CONTACT_2)))
+def adhesion_residual(eta_adhesion: float, indicator, F, u, v, ds, on_lumen: bool = False):
+    """Adhesion springs on the outer wall (contact strips included) of the adhesion zone, and
+    on its lumen if asked."""
+    tags = (OUTER, CONTACT_1, CONTACT_2) + (LUMEN_TAGS if on_lumen else ())
+    return bc.spring_residual(eta_adhesion * indicator, F, u, v, ds(tags))
 
 
 def lumen_pressure_residual(pressure, F, v, ds, mesh):
-    """Follower pressure p_0 on the deformed lumen (p_0 > 0 inflates)."""
-    return bc.follower_pressure_residual(pressure, F, v, ds(LUMEN), mesh)
+    """Follower pressure p_0 on the deformed lumen (p_0 > 0 inflates; the lumen halves of a
+    hernia's strangulation zone included)."""
+    return bc.follower_pressure_residual(pressure, F, v, ds(LUMEN_TAGS), mesh)
 
 
 def contact_residual(contact, u, v):
@@ -143,11 +147,19 @@ def build(domain, cfg: MechanicsConfig, state, activation, fibres, material,
         R = R + robin_residual(eta, F, u, v, ds, rb.on_contact_surfaces)
     adhesion = bc.zone_indicator(mesh, domain.cell_tags, ZONE_ID["adhesion"])
     if _has_cells(adhesion, mesh) and rb.eta_adhesion_kPa_cm > 0:
-        R = R + adhesion_residual(rb.eta_adhesion_kPa_cm, adhesion, F, u, v, ds)
+        u_ref = bc.adhesion_reference(domain, W.sub(0).collapse()[0], rb)  # None: u_ref = 0
+        R = R + adhesion_residual(rb.eta_adhesion_kPa_cm, adhesion, F,
+                                  u if u_ref is None else u - u_ref, v, ds,
+                                  rb.adhesion_on_lumen)
     R = R + lumen_pressure_residual(activation.lumen_pressure, F, v, ds, mesh)
+    ring = None
+    if cfg.constriction.enabled:
+        from parallel_gut.mechanics.constriction import HerniaRing
+        ring = HerniaRing(domain, cfg.constriction)
+        R = R + ring.residual(F, u, v, ds)
     if contact is not None:
         R = R + contact_residual(contact, u, v)
     return MechanicsForms(
         residual=R, jacobian=ufl.derivative(R, state, dw),
         pressure_mass=pressure_mass(material.mu, ufl.split(dw)[1], q, dx),
-        u=u, v=v, F=F, J=J, zeta=zeta, eta=eta, adhesion=adhesion, dx=dx, ds=ds)
+        u=u, v=v, F=F, J=J, zeta=zeta, eta=eta, adhesion=adhesion, dx=dx, ds=ds, ring=ring)

@@ -85,6 +85,36 @@ class Centreline:
     def segment_breaks(self) -> np.ndarray:
         return self.offsets.copy()
 
+    # The two straight limbs of a U (or Omega): limb A is the first segment, run from its
+    # open end (s = 0) inwards; limb B is the last segment, run inwards to its open end
+    # (s = length). Zones given along a limb (config Zone.limb) are placed through these.
+    def limb(self, name: str) -> tuple[Line, float, float]:
+        """(segment, s at its start, s at its end) of limb ``name`` ('A' or 'B')."""
+        i = {"A": 0, "B": len(self.segments) - 1}[name]
+        seg = self.segments[i]
+        if not isinstance(seg, Line):
+            raise ValueError(f"limb {name} of this centreline is not straight")
+        return seg, float(self.offsets[i]), float(self.offsets[i + 1])
+
+    def limb_interval(self, name: str, d_start: float, d_end: float) -> tuple[float, float]:
+        """Arc-length interval of the part of limb ``name`` that lies ``d_start`` to
+        ``d_end`` from the limb's open end (on the U: the heights y)."""
+        seg, s_lo, s_hi = self.limb(name)
+        if not 0.0 <= d_start < d_end <= seg.length + 1e-9:
+            raise ValueError(f"{d_start:g}..{d_end:g} cm is not within limb {name} "
+                             f"(0..{seg.length:g} cm)")
+        if name == "A":
+            return s_lo + d_start, s_lo + d_end
+        return s_hi - d_end, s_hi - d_start
+
+    def facing_interval(self, name: str, s_start: float, s_end: float) -> tuple[float, float]:
+        """The arc-length interval of the other limb facing the part ``s_start``..``s_end``
+        of limb ``name``: the closest points of the other limb's centreline to its ends."""
+        other, s_lo, _ = self.limb({"A": "B", "B": "A"}[name])
+        ends = self.point([s_start, s_end])
+        s, _, _ = other.closest(ends)
+        return float(s_lo + s.min()), float(s_lo + s.max())
+
     def point(self, s) -> np.ndarray:
         """Centreline points C(s) for an array of arc lengths."""
         s = np.atleast_1d(np.asarray(s, dtype=float))

@@ -14,6 +14,26 @@ class GeometryError(RuntimeError):
     """The geometry could not be built (bad dimensions, gmsh failure, unreadable cache)."""
 
 
+def zone_intervals(zones, line: Centreline) -> list[tuple[str, float, float]]:
+    """(kind, s_start, s_end) of every configured zone, in order (later zones win where they
+    overlap). A zone along a limb (``limb = "A"``/``"B"``) is placed by the centreline's
+    geometry and, with ``facing``, gets a second interval on the other limb: the part
+    closest to it, so the two bands face each other whatever the limb spacing or bend."""
+    out = []
+    for i, z in enumerate(zones):
+        if not z.limb:
+            out.append((z.kind, z.s_start_cm, z.s_end_cm))
+            continue
+        try:
+            s0, s1 = line.limb_interval(z.limb, z.y_start_cm, z.y_end_cm)
+            out.append((z.kind, s0, s1))
+            if z.facing:
+                out.append((z.kind, *line.facing_interval(z.limb, s0, s1)))
+        except ValueError as exc:
+            raise GeometryError(f"geometry.zones[{i}]: {exc}") from None
+    return out
+
+
 @dataclass
 class Domain:
     """A tagged mesh and the centreline that goes with it."""
@@ -31,6 +51,6 @@ class Domain:
     def zone_of_s(self, s: np.ndarray) -> np.ndarray:
         """Zone id of arc lengths ``s`` from the configured zones (later zones win)."""
         zone = np.full(np.shape(s), ZONE_ID["healthy"], dtype=np.int32)
-        for z in self.config.zones:
-            zone[(s >= z.s_start_cm) & (s <= z.s_end_cm)] = ZONE_ID[z.kind]
+        for kind, s0, s1 in zone_intervals(self.config.zones, self.centreline):
+            zone[(s >= s0) & (s <= s1)] = ZONE_ID[kind]
         return zone

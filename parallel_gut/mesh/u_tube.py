@@ -15,7 +15,7 @@ import numpy as np
 from parallel_gut import compat
 from parallel_gut.config import GeometryConfig
 from parallel_gut.mesh import centreline as cl
-from parallel_gut.mesh.domain import GeometryError
+from parallel_gut.mesh.domain import GeometryError, zone_intervals
 from parallel_gut.mesh.tags import (CONTACT_1, CONTACT_2, END_DISTAL, END_PROXIMAL, FACET_NAMES,
                                     LUMEN, OUTER, ZONE_ID)
 
@@ -55,8 +55,8 @@ def gmsh_u_tube(cfg: GeometryConfig, line: cl.Centreline, comm):
 
 def _zone_breaks(cfg: GeometryConfig, line: cl.Centreline) -> np.ndarray:
     breaks = [*line.segment_breaks()]
-    for z in cfg.zones:
-        breaks += [z.s_start_cm, z.s_end_cm]
+    for _, s0, s1 in zone_intervals(cfg.zones, line):
+        breaks += [s0, s1]
     breaks = np.unique(np.clip(breaks, 0.0, line.length))
     keep = np.concatenate([[True], np.diff(breaks) > 1e-6])
     return breaks[keep]
@@ -66,7 +66,7 @@ def _gmsh_model(cfg: GeometryConfig, line: cl.Centreline, r_out: float, r_in: fl
     """The tagged gmsh model and its mesh (rank 0 only)."""
     half_angle = np.deg2rad(min(cfg.tube.contact_half_angle_deg, 85.0))
     volumes, mids = _sweep(cfg, line, r_out, r_in, half_angle)
-    _tag_zones(cfg, volumes, mids)
+    _tag_zones(cfg, line, volumes, mids)
     groups = _tag_boundary(line, volumes, r_out, r_in, half_angle)
     _generate(cfg, groups)
 
@@ -107,15 +107,16 @@ def _sweep(cfg, line, r_out, r_in, half_angle):
     return volumes, mids
 
 
-def _tag_zones(cfg, volumes, mids) -> None:
+def _tag_zones(cfg, line, volumes, mids) -> None:
     """Cell tags: each swept piece lies in one zone."""
     import gmsh
     zone_of = {}
+    intervals = zone_intervals(cfg.zones, line)
     for vol, s_mid in zip(volumes, mids):
         zone = ZONE_ID["healthy"]
-        for z in cfg.zones:
-            if z.s_start_cm - 1e-9 <= s_mid <= z.s_end_cm + 1e-9:
-                zone = ZONE_ID[z.kind]
+        for kind, s0, s1 in intervals:
+            if s0 - 1e-9 <= s_mid <= s1 + 1e-9:
+                zone = ZONE_ID[kind]
         zone_of.setdefault(zone, []).append(vol)
     for zone, vols in zone_of.items():
         gmsh.model.addPhysicalGroup(3, vols, zone)

@@ -20,20 +20,36 @@ TABLE_KEYS = [("peak_displacement_cm", "peak |u| [cm]"), ("smallest_gap_cm", "sm
               ("activation_delay_s", "activation delay across zones [s]")]
 
 
+def _read_table(path: Path):
+    """(columns, data) of a probe table (probes.csv, traces.csv); ([], empty) if absent."""
+    if not path.exists():
+        return [], np.zeros((0, 0))
+    with open(path) as fh:
+        reader = csv.reader(fh)
+        columns = next(reader, [])
+        rows = [[float(v) for v in row] for row in reader if row]
+    return columns, (np.array(rows) if rows else np.zeros((0, len(columns))))
+
+
 def read_run(folder: Path) -> dict:
+    """summary.json and the probe tables of a run directory. ``columns``/``data`` are the
+    finest table there is: traces.csv (every EP step; the mechanics columns only at coupling
+    times, NaN between) if the run wrote it, else probes.csv (every output)."""
     summary_file = folder / "summary.json"
     if not summary_file.exists():
         raise ConfigError(f"{folder}: not a run directory (no summary.json)")
     summary = json.loads(summary_file.read_text())
-    columns, rows = [], []
-    probes_file = folder / "probes.csv"
-    if probes_file.exists():
-        with open(probes_file) as fh:
-            reader = csv.reader(fh)
-            columns = next(reader)
-            rows = [[float(v) for v in row] for row in reader if row]
-    data = np.array(rows) if rows else np.zeros((0, len(columns)))
+    columns, data = _read_table(folder / "traces.csv")
+    if len(data) < 2:
+        columns, data = _read_table(folder / "probes.csv")
     return {"folder": folder, "summary": summary, "columns": columns, "data": data}
+
+
+def sampled(run: dict, columns: list[int]):
+    """(t, values) at the rows where the ``columns`` were sampled (not NaN throughout)."""
+    values = run["data"][:, columns]
+    rows = ~np.all(np.isnan(values), axis=1)
+    return run["data"][rows, 0], values[rows]
 
 
 def along_tract(run: dict, field: str):
@@ -49,8 +65,10 @@ def along_tract(run: dict, field: str):
     if len(picks) < 2 or len(run["data"]) < 2:
         return None
     picks.sort()
-    t = run["data"][:, 0]
-    return t, np.array([s for s, _ in picks]), run["data"][:, [j for _, j in picks]]
+    t, values = sampled(run, [j for _, j in picks])
+    if len(t) < 2:
+        return None
+    return t, np.array([s for s, _ in picks]), values
 
 
 def _map_png(run: dict, field: str, label: str, out: Path):
@@ -82,18 +100,39 @@ def _curves_png(run: dict, out: Path, probes=None):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    t = run["data"][:, 0]
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
     for ax, comp in zip(axes, ("u_x", "u_z", "smc_potential")):
         for n in names:
             if f"{n}.{comp}" in cols:
-                ax.plot(t, run["data"][:, cols.index(f"{n}.{comp}")], label=n)
+                t, values = sampled(run, [cols.index(f"{n}.{comp}")])
+                ax.plot(t, values[:, 0], label=n)
         ax.set(xlabel="t [s]", ylabel=comp + (" [cm]" if comp.startswith("u") else " [-]"))
     axes[0].legend()
     fig.suptitle(f"{run['summary'].get('scene', '?')}: probe curves")
     fig.savefig(out, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return out
+
+
+ZONE_KEYS = [("peak_displacement_cm", "peak \\|u\\| [cm]"),
+             ("contact_fraction", "outputs with contact"),
+             ("mean_contact_pressure_kPa", "mean contact pressure [kPa]"),
+             ("max_contact_pressure_kPa", "max contact pressure [kPa]"),
+             ("first_activation_s", "first activation [s]")]
+
+
+def zone_table(zones: dict) -> list[str]:
+    """The Markdown table of summary.json ``results.zones`` (post/zones.py); [] if none."""
+    if not zones:
+        return []
+    lines = ["| zone | " + " | ".join(h for _, h in ZONE_KEYS) + " |",
+             "|---" * (1 + len(ZONE_KEYS)) + "|"]
+    for name, z in zones.items():
+        cells = ["–" if z.get(k) is None else
+                 (f"{100 * z[k]:.0f} %" if k == "contact_fraction" else f"{z[k]:.4g}")
+                 for k, _ in ZONE_KEYS]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines + [""]
 
 
 def write(folders, out_file: str | Path) -> Path:
@@ -118,13 +157,15 @@ def write(folders, out_file: str | Path) -> Path:
     for i, run in enumerate(runs):
         s = run["summary"]
         lines += [f"## {run['folder']} ({s.get('scene', '?')})", "", s.get("description", ""), ""]
-        for field, label in (("pressure", "manometry: p [kPa]"), ("smc_potential", "u_s [-]")):
+        for field, label in (("pressure", "manometry: p_paper = p + 2 mu [kPa]"),
+                             ("smc_potential", "u_s [-]")):
             png = _map_png(run, field, label, img_dir / f"run{i}-{field}.png")
             if png is not None:
                 lines += [f"![{label}]({img_dir.name}/{png.name})", ""]
         png = _curves_png(run, img_dir / f"run{i}-probes.png")
         if png is not None:
             lines += [f"![probe curves]({img_dir.name}/{png.name})", ""]
+        lines += zone_table(s.get("results", {}).get("zones", {}))
         probes = s.get("results", {}).get("probes", [])
         if probes:
             lines += ["| probe | s [cm] | first activation [s] | period [s] |", "|---|---|---|---|"]

@@ -22,7 +22,9 @@ SCENES = ("unconfined", "mesentery", "hernia-moderate", "hernia-severe", "adhesi
 def _probe_series(run: dict, probe: str, quantity: str):
     cols = run["columns"]
     name = f"{probe}.{quantity}"
-    return run["data"][:, cols.index(name)] if name in cols else None
+    if name not in cols:
+        return None
+    return report.sampled(run, [cols.index(name)])[1][:, 0]   # the rows it was sampled at
 
 
 def _amplitude(run: dict, probe: str) -> float:
@@ -107,7 +109,20 @@ def _table(runs: dict, runs_dir: Path, page: Path) -> list[str]:
                      f"{_fmt(r.get('peak_contact_pressure_kPa'))} | "
                      f"{_fmt_delay(r.get('activation_delay_s'))} | "
                      f"{_fmt(_facing_variation(runs[n]))} |")
+    lines += ["", "Per zone (summary.json `results.zones`; contact: share of the coupled outputs "
+              "with contact pressure in the zone):", "",
+              "| scene | zone | " + " | ".join(h for _, h in report.ZONE_KEYS) + " |",
+              "|---" * (2 + len(report.ZONE_KEYS)) + "|"]
+    for n in SCENES:
+        for row in report.zone_table(res[n].get("zones", {}))[2:-1]:
+            lines.append(f"| {n} " + row)
     return lines
+
+
+def _zone(run: dict, zone: str, key: str):
+    """``results.zones.<zone>.<key>`` of a run, NaN if absent."""
+    v = run["summary"]["results"].get("zones", {}).get(zone, {}).get(key)
+    return float("nan") if v is None else v
 
 
 def _findings(runs: dict) -> list[str]:
@@ -147,7 +162,11 @@ def _findings(runs: dict) -> list[str]:
         f"healthy, {_fmt(_amplitude(runs['hernia-moderate'], 'paper_1'))} moderate, "
         f"{_fmt(_amplitude(runs['hernia-severe'], 'paper_1'))} severe (cm) |",
         "| adhesion: the walls in the band stay together, no peristalsis there; activation after "
-        "the band is delayed | facing-wall distance change "
+        "the band is delayed | facing walls of the band in contact at "
+        f"{_fmt(100 * _zone(runs['adhesion'], 'adhesion', 'contact_fraction'))} % of the coupled "
+        "outputs (mean contact pressure "
+        f"{_fmt(_zone(runs['adhesion'], 'adhesion', 'mean_contact_pressure_kPa'))} kPa); "
+        "facing-wall distance change "
         f"{_fmt(_facing_variation(runs['adhesion']))} cm vs "
         f"{_fmt(_facing_variation(runs['mesentery']))} cm healthy; first activation at paper_2 "
         f"{_fmt(_first(runs['adhesion'], 'paper_2'))} s vs "

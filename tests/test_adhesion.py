@@ -1,0 +1,129 @@
+"""The adhesion syndrome (paper Sec. 4.5): zones placed from the geometry, an adhesion that
+holds the facing walls together, and the pressure in the paper's convention."""
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+import ufl
+from dolfinx import fem
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from parallel_gut import config, simulation
+from parallel_gut.io.probes import PointProbes
+from parallel_gut.mechanics import Mechanics
+from parallel_gut.mechanics import pressure as paper_p
+from parallel_gut.mesh import ZONE_ID, build as build_domain
+
+
+def _zone_centroids(domain, zone: int):
+    """(volume, centroid) of the cells tagged ``zone`` on the x < 0 (limb A) and x > 0
+    (limb B) sides, from the built mesh."""
+    mesh = domain.mesh
+    dx = ufl.Measure("dx", domain=mesh, subdomain_data=domain.cell_tags)
+    x = ufl.SpatialCoordinate(mesh)
+    out = []
+    for side in (ufl.lt(x[0], 0.0), ufl.gt(x[0], 0.0)):
+        chi = ufl.conditional(side, 1.0, 0.0)
+        vol = mesh.comm.allreduce(fem.assemble_scalar(fem.form(chi * dx(zone))), op=MPI.SUM)
+        c = [mesh.comm.allreduce(fem.assemble_scalar(fem.form(chi * x[i] * dx(zone))),
+                                 op=MPI.SUM) / vol for i in range(3)]
+        out.append((vol, np.array(c)))
+    return out
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("spacing_cm", [2.03, 2.5])
+def test_adhesion_bands_face_each_other(spacing_cm):
+    """The scene's band (heights 3-5 cm on limb A and the facing part of limb B), meshed for
+    two limb spacings: the two bands' centroids (from the tagged cells) lie at the same y
+    within h/10 and at the middle of the band, and they hold equal volumes. (The arc
+    lengths the scene used to hard-code put limb B's band 0.17 cm lower at spacing 2.03.)"""
+    cfg = config.load("adhesion", [f"geometry.tube.limb_spacing_cm={spacing_cm}"])
+    domain = build_domain(cfg.geometry, MPI.COMM_WORLD)
+    (vol_a, c_a), (vol_b, c_b) = _zone_centroids(domain, ZONE_ID["adhesion"])
+    h = cfg.geometry.tube.contact_mesh_size_cm
+    assert abs(c_a[1] - c_b[1]) < 0.1 * h
+    assert abs(c_a[1] - 4.0) < 0.1 * h
+    assert vol_a == pytest.approx(vol_b, rel=0.02)
+    assert c_a[0] < 0 < c_b[0]
+
+
+def _facing_distance(summary, rows_u):
+    """The distance between the facing_A and facing_B probes at the last output [cm]."""
+    probes = {p["name"]: np.array(p["point_cm"]) for p in summary["results"]["probes"]}
+    a = probes["facing_A"] + rows_u["facing_A"]
+    b = probes["facing_B"] + rows_u["facing_B"]
+    return float(np.linalg.norm(b - a)), float(np.linalg.norm(probes["facing_B"] - probes["facing_A"]))
+
+
+def _run_contracting_limb(tmp_path, name, adhesion: bool):
+    """The adhesion scene's tube, mechanics and contact only, limb A contracting in y = 2-6
+    (a prescribed activation): with or without the adhesion band."""
+    cfg = config.load("adhesion", ["warmup.duration_s=0", "time.end_time_s=1.0",
+                                   "time.output_interval_s=1.0", "output.lumen_probes=0"])
+    cfg.scene.physics = ["mechanics", "contact"]
+    pres = cfg.mechanics.prescribed
+    pres.amplitude, pres.ramp_time_s = 1.0, 1.0
+    pres.s_start_cm, pres.s_end_cm, pres.edge_cm = 2.0, 6.0, 1.0
+    if not adhesion:
+        cfg.geometry.zones = []
+    out = MPI.COMM_WORLD.bcast(str(tmp_path / name), root=0)
+    summary = simulation.run_scene(cfg, out, MPI.COMM_WORLD)
+    rows = None
+    if MPI.COMM_WORLD.rank == 0:
+        with open(f"{out}/probes.csv") as fh:
+            rows = list(csv.DictReader(fh))
+    rows = MPI.COMM_WORLD.bcast(rows, root=0)
+    last = {n: np.array([float(rows[-1][f"{n}.u_{c}"]) for c in "xyz"])
+            for n in ("facing_A", "facing_B")}
+    return summary, _facing_distance(summary, last)
+
+
+@pytest.mark.mpi
+def test_adhesion_band_stays_in_contact_while_healthy_walls_separate(tmp_path):
+    """Limb A contracts in y = 2-6 cm. Without adhesion its facing wall pulls away from limb
+    B (the rest gap 0.03 cm opens and never closes below d_tol); with the adhesion band in
+    y = 3-5 the facing walls are pressed together at every coupled output, and the distance
+    between the facing mid-wall points changes by at most 20 % of the healthy change."""
+    healthy, (d_h, d0) = _run_contracting_limb(tmp_path, "healthy", adhesion=False)
+    adhered, (d_a, _) = _run_contracting_limb(tmp_path, "adhesion", adhesion=True)
+    zh, za = healthy["results"]["zones"], adhered["results"]["zones"]
+    assert set(zh) == {"healthy"} and set(za) == {"healthy", "adhesion"}
+    assert zh["healthy"]["contact_fraction"] == 0.0
+    assert d_h - d0 > 0.02                       # the healthy walls separate
+    assert za["adhesion"]["contact_fraction"] == 1.0
+    assert za["adhesion"]["mean_contact_pressure_kPa"] > 0.0
+    assert abs(d_a - d0) <= 0.2 * abs(d_h - d0)
+    assert adhered["results"]["max_penetration_over_h"] <= 0.01
+
+
+@pytest.mark.mpi
+def test_stress_free_wall_has_the_papers_pressure_2mu_in_every_zone():
+    """An unloaded, unactivated slab with all four zones: the state u = 0, p = 0 solves the
+    mechanics (zero residual: our p vanishes in a stress-free wall), and the printed pressure
+    is the paper's, p + 2 mu, which for the paper's energy mu (I1 - 3) - p (J - 1) is the
+    multiplier that makes P = 2 mu F - p J F^-T vanish at F = I: 2 mu of each zone."""
+    zones = [config.Zone("pre_strangulation", 1.0, 2.0), config.Zone("strangulation", 2.0, 3.0),
+             config.Zone("adhesion", 3.0, 4.0)]
+    gcfg = config.GeometryConfig(kind="slab", slab=config.SlabGeometry(
+        length_cm=5.0, width_cm=0.5, cells_along=10, cells_across=1), zones=zones)
+    domain = build_domain(gcfg, MPI.COMM_WORLD)
+    mcfg = config.MechanicsConfig()
+    mcfg.linear_solver = "direct"
+    mech = Mechanics(domain, mcfg)
+    b = fem.petsc.assemble_vector(fem.form(mech.forms.residual))
+    b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+    assert b.norm() < 1e-12
+    mech.update_outputs()
+    s_mid = np.array([0.5, 1.5, 2.5, 3.5])
+    points = np.column_stack([s_mid, np.full(4, 0.1), np.full(4, 0.1)])
+    probes = PointProbes(domain.mesh, points, [f"z{i}" for i in range(4)])
+    printed = paper_p.paper_pressure_at(probes, mech)[:, 0]
+    table = mcfg.material
+    expected = [2 * getattr(table, k).mu_kPa for k in
+                ("healthy", "pre_strangulation", "strangulation", "adhesion")]
+    assert np.allclose(printed, expected, rtol=0, atol=1e-12)
+    assert len(set(expected)) == 4      # the four zones really differ
