@@ -45,6 +45,26 @@ def _facing_distance(folder):
     return np.linalg.norm(pos["facing_B"] - pos["facing_A"], axis=1)
 
 
+def test_traces_resolve_every_ep_step_and_agree_with_the_outputs(runs):
+    """traces.csv: a row after every EP step; u and pressure exactly at the coupling times
+    (every mechanics_every EP steps); at the output times the same numbers as probes.csv."""
+    summary, folder = runs["mesentery"]
+    cfg = summary["config"]
+    header = open(f"{folder}/traces.csv").readline().strip().split(",")
+    assert header == open(f"{folder}/probes.csv").readline().strip().split(",")
+    traces = np.loadtxt(f"{folder}/traces.csv", delimiter=",", skiprows=1, ndmin=2)
+    outputs = _probes(folder)
+    dt = cfg["ep"]["dt_s"]
+    assert np.allclose(np.diff(traces[:, 0]), dt, atol=1e-9)
+    mech = [j for j, c in enumerate(header) if c.endswith((".u_x", ".pressure"))]
+    solved = np.all(np.isfinite(traces[:, mech]), axis=1)
+    steps = np.round((traces[:, 0] - outputs[0, 0]) / dt).astype(int)
+    assert np.array_equal(solved, steps % cfg["coupling"]["mechanics_every"] == 0)
+    for row in outputs[1:]:
+        match = traces[np.abs(traces[:, 0] - row[0]) < 1e-9]
+        assert len(match) == 1 and np.array_equal(match[0, 1:], row[1:])
+
+
 def test_adhesion_keeps_the_walls_closer_in_the_band(runs):
     """The adhesion springs hold the band: the facing walls there move apart less than in
     the healthy tube (paper: the surfaces stay in contact)."""
@@ -118,6 +138,24 @@ def test_restart_equals_continuous(tmp_path):
     assert np.allclose(b[:, 0], a[-len(b):, 0])
     assert np.max(np.abs(b[:, 1:] - a[-len(b):, 1:])) <= 1e-10
     assert resumed["results"]["peak_displacement_cm"] <= continuous["results"]["peak_displacement_cm"] + 1e-10
+
+
+def test_default_window_covers_two_proximal_cycles_and_reaches_limb_b(tmp_path):
+    """The default scene's own mesh, warm-up and window are physiological: the window lasts
+    at least two periods of the proximal pacemaker, and the slow wave reaches limb B (a
+    probe at s > 15 cm activates in it). EP alone, which is the coupled run's EP (the
+    mechanics does not feed back on it)."""
+    cfg = config.load("mesentery", ['scene.physics=["ep"]', "output.fields=false"])
+    summary = simulation.run_scene(cfg, tmp_path / "ep", MPI.COMM_SELF)
+    t0, t1 = summary["time_window_s"]
+    along = sorted((p for p in summary["results"]["probes"] if p["name"].startswith("s")),
+                   key=lambda p: p["s_cm"])
+    proximal = along[0]
+    assert proximal["period_s"] is not None and 5.0 < proximal["period_s"] < 20.0
+    assert t1 - t0 >= 2.0 * proximal["period_s"]
+    reached = [p["s_cm"] for p in along if p["s_cm"] > 15.0
+               and p["first_activation_s"] is not None and np.isfinite(p["first_activation_s"])]
+    assert reached, [(p["s_cm"], p["first_activation_s"]) for p in along]
 
 
 @pytest.mark.mpi(min_size=2)
