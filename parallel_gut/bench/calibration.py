@@ -1,0 +1,144 @@
+"""``bench calibration``: can one activation law give both of the paper's peak displacements?
+
+The paper reports a peak |u| of 1.517 cm for the unconfined tube (Appendix C) and about
+0.85 cm with the mesentery (Sec. 4.3): a ratio of 0.56. The activation law of this model
+(beta_l, beta_c, threshold u_th) and the mesentery's radius of influence R are free choices
+(the paper gives no values: docs/model.md). This sweep runs both scenes (coarse default, the
+first proximal slow wave of the window) over those free parameters and reports each point's
+pair (unconfined, mesentery) of peak |u| against the paper's pair, and their ratio: beta and
+u_th scale both peaks together, R moves the springs' stiffness only within the factor
+exp(+-gamma) that the paper's eta(r, s) allows, so the ratio tells which modelling
+difference is responsible if no point meets both numbers.
+
+Each case is run in-process on the bench's communicator into ``results/calibration-runs/``
+(a case with a complete summary.json there is reused, so an interrupted sweep resumes).
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from parallel_gut import config, simulation
+from parallel_gut.bench.common import prepare, pyplot, save
+
+PAPER = {"unconfined": 1.517, "mesentery": 0.85}   # peak |u| [cm], paper Appendix C, Sec. 4.3
+WORK = Path("results") / "calibration-runs"
+#: the window: the first proximal slow wave (and contraction) after a 100 s EP warm-up, the
+#: window the activation law was first calibrated on (docs/model.md)
+WARMUP_S = 100.0
+WINDOW_S = 11.0
+
+#: (label, --set list); the unconfined scene ignores the mesentery keys (no springs)
+CASES = [
+    ("beta 0.3 (default)", {}),
+    ("beta 0.1", {"mechanics.activation.beta_l": 0.1, "mechanics.activation.beta_c": 0.1}),
+    ("beta 0.15", {"mechanics.activation.beta_l": 0.15, "mechanics.activation.beta_c": 0.15}),
+    ("beta 0.2", {"mechanics.activation.beta_l": 0.2, "mechanics.activation.beta_c": 0.2}),
+    ("beta_l 0.3, beta_c 0.1", {"mechanics.activation.beta_c": 0.1}),
+    ("beta_l 0.1, beta_c 0.3", {"mechanics.activation.beta_l": 0.1}),
+    ("u_th 0.2", {"mechanics.activation.threshold": 0.2}),
+    ("u_th 0.25", {"mechanics.activation.threshold": 0.25}),
+    ("u_th 0.3", {"mechanics.activation.threshold": 0.3}),
+    ("R = 0.5 r_outer", {"mechanics.robin.R_cm": "half"}),
+    ("R = 4 r_outer", {"mechanics.robin.R_cm": "four"}),
+    # not free (Table 2 gives eta_max, eta_min): what the springs would have to be instead
+    ("eta x 0.5 (not free)", {"mechanics.robin.eta_max_kPa_cm": 0.15,
+                              "mechanics.robin.eta_min_kPa_cm": 0.05}),
+    ("eta x 0.25 (not free)", {"mechanics.robin.eta_max_kPa_cm": 0.075,
+                               "mechanics.robin.eta_min_kPa_cm": 0.025}),
+    ("beta 0.2, eta x 0.25", {"mechanics.activation.beta_l": 0.2,
+                              "mechanics.activation.beta_c": 0.2,
+                              "mechanics.robin.eta_max_kPa_cm": 0.075,
+                              "mechanics.robin.eta_min_kPa_cm": 0.025}),
+]
+QUICK = CASES[:2]
+
+
+def _sets(cfg_base, changes: dict, scene: str) -> list[str]:
+    out = []
+    r_outer = cfg_base.geometry.tube.outer_radius_cm
+    for key, value in changes.items():
+        if key.startswith("mechanics.robin") and scene == "unconfined":
+            continue
+        if value == "half":
+            value = 0.5 * r_outer
+        elif value == "four":
+            value = 4.0 * r_outer
+        out.append(f"{key}={value}")
+    return out
+
+
+def _one(scene: str, label: str, changes: dict, comm) -> dict:
+    base = config.load(scene, [])
+    sets = _sets(base, changes, scene)
+    sets += [f"warmup.duration_s={WARMUP_S:g}", f"time.end_time_s={WARMUP_S + WINDOW_S:g}",
+             "output.fields=false"]
+    slug = "-".join(s.replace("mechanics.", "").replace("=", "_") for s in sets[:-3]) or "default"
+    folder = WORK / scene / slug
+    summary_file = folder / "summary.json"
+    if summary_file.exists():
+        summary = json.loads(summary_file.read_text())
+    else:
+        summary = simulation.run_scene(config.load(scene, sets), folder, comm)
+    res = summary["results"]
+    entry = {"scene": scene, "case": label, "set": sets[:-3],
+             "peak_displacement_cm": res["peak_displacement_cm"],
+             "peak_volume_defect": res.get("peak_volume_defect"),
+             "violations": [v["kind"] for v in res.get("violations", [])],
+             "wall_s": summary["phases"]["total"]["wall_s"]}
+    if comm.rank == 0:
+        print(f"bench calibration: {scene:10s} {label:28s} peak |u| "
+              f"{entry['peak_displacement_cm']:.3f} cm", flush=True)
+    return entry
+
+
+def run(out_dir, comm, quick: bool = False) -> dict:
+    out = prepare(out_dir, comm)
+    cases = QUICK if quick else CASES
+    points = []
+    for label, changes in cases:
+        pair = {scene: _one(scene, label, changes, comm) for scene in PAPER}
+        u, m = pair["unconfined"]["peak_displacement_cm"], pair["mesentery"]["peak_displacement_cm"]
+        points.append({"case": label, "unconfined": pair["unconfined"],
+                       "mesentery": pair["mesentery"], "ratio": m / u,
+                       "error_unconfined": u / PAPER["unconfined"] - 1.0,
+                       "error_mesentery": m / PAPER["mesentery"] - 1.0})
+    ratios = np.array([p["ratio"] for p in points])
+    best = min(points, key=lambda p: abs(p["error_unconfined"]) + abs(p["error_mesentery"]))
+    data = {"paper_cm": PAPER, "paper_ratio": PAPER["mesentery"] / PAPER["unconfined"],
+            "window_s": WINDOW_S, "points": points,
+            "ratio_range": [float(ratios.min()), float(ratios.max())],
+            "best": best["case"]}
+    if comm.rank == 0:
+        print(f"bench calibration: mesentery / unconfined ratio {ratios.min():.2f}-"
+              f"{ratios.max():.2f} over the sweep (paper {data['paper_ratio']:.2f}); closest to "
+              f"both numbers: {best['case']} ({100 * best['error_unconfined']:+.0f} %, "
+              f"{100 * best['error_mesentery']:+.0f} %)", flush=True)
+    return save(out, "calibration", data, comm, _figure(points) if comm.rank == 0 else None)
+
+
+def _figure(points):
+    plt = pyplot()
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4.6))
+    for p in points:
+        ax.plot(p["unconfined"]["peak_displacement_cm"], p["mesentery"]["peak_displacement_cm"],
+                "o", label=p["case"])
+    ax.plot(PAPER["unconfined"], PAPER["mesentery"], "k*", ms=14, label="paper")
+    lim = max(max(p["unconfined"]["peak_displacement_cm"] for p in points), 1.6) * 1.1
+    xs = np.linspace(0, lim, 10)
+    ax.plot(xs, PAPER["mesentery"] / PAPER["unconfined"] * xs, "k:", lw=0.8,
+            label="paper's ratio 0.56")
+    ax.set(xlabel="peak |u| unconfined [cm]", ylabel="peak |u| with mesentery [cm]",
+           xlim=(0, lim), ylim=(0, lim * 0.7), title="each point: one parameter set")
+    ax.legend(fontsize=7, loc="upper left")
+    labels = [p["case"] for p in points]
+    bx.barh(range(len(points)), [p["ratio"] for p in points], color="C0")
+    bx.axvline(PAPER["mesentery"] / PAPER["unconfined"], color="k", ls=":", label="paper")
+    bx.set_yticks(range(len(points)))
+    bx.set_yticklabels(labels, fontsize=8)
+    bx.set(xlabel="peak |u| mesentery / unconfined", title="the ratio barely moves")
+    bx.legend(fontsize=8)
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,194 @@
+"""``bench coupled-convergence``: how far are the coupled scene's figures from converged?
+
+The healthy scene (``mesentery``: EP + active mechanics + springs + self-contact) on a ladder
+of mesh sizes from the coarse default down to the finest that fits, plus levels of the EP
+step and of ``coupling.mechanics_every`` at the middle mesh. For every run the quantities a
+user reads off the scene -- peak |u|, |u|(t) at the paper's probes, the smallest gap, the
+peak contact pressure, the first activation times along the tube, the wave delay and the
+volume defect -- and their relative errors against the finest mesh level (the time levels
+against the middle mesh at the default dt, which is what they vary). Where the three finest
+mesh levels are monotone, a Richardson estimate of the observed order and of the finest
+level's own error is given; where they are not, the JSON says so (``asymptotic: false``).
+
+Each run is in-process on the bench's communicator, into ``results/coupled-convergence-runs``
+(a complete run there is reused: an interrupted ladder resumes). ``--quick`` runs two coarse
+levels with a short window, for the test of the machinery.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from parallel_gut import config, simulation
+from parallel_gut.bench.common import prepare, pyplot, save
+
+WORK = Path("results") / "coupled-convergence-runs"
+SCENE = "mesentery"
+CONTACT_RATIO = 0.25 / 0.35        # contact-surface size / mesh size, as in the scene
+MESHES = (0.35, 0.25, 0.2, 0.15)
+MIDDLE = 0.25
+TIME_LEVELS = ({"dt_s": 0.2, "mechanics_every": 5}, {"dt_s": 0.05, "mechanics_every": 20},
+               {"dt_s": 0.1, "mechanics_every": 5}, {"dt_s": 0.1, "mechanics_every": 20})
+PROBES = ("paper_1", "paper_2")
+QOIS = ("peak_displacement", "probe_displacement_l2", "smallest_gap", "peak_contact_pressure",
+        "first_activation", "wave_delay", "volume_defect")
+
+
+#: the window: the first 11 s of the scene's coupled window (its first full proximal
+#: contraction with contact events); the whole 35 s window at 0.15 cm would not fit here
+WINDOW_S = 11.0
+
+
+def _sets(h: float, dt: float, every: int, extra=()) -> list[str]:
+    warmup = config.load(SCENE, []).warmup.duration_s
+    return [f"time.end_time_s={warmup + WINDOW_S:g}", f"geometry.tube.mesh_size_cm={h:g}",
+            f"geometry.tube.contact_mesh_size_cm={round(CONTACT_RATIO * h, 3):g}",
+            f"ep.dt_s={dt:g}", f"coupling.mechanics_every={every}", "output.fields=false",
+            *extra]
+
+
+def _run(h, dt, every, comm, extra=()) -> Path:
+    folder = WORK / f"h{h:g}-dt{dt:g}-every{every}{'-quick' if extra else ''}"
+    if not (folder / "summary.json").exists():
+        simulation.run_scene(config.load(SCENE, _sets(h, dt, every, extra)), folder, comm)
+    return folder
+
+
+def _table(folder: Path, name: str):
+    header = open(folder / name).readline().strip().split(",")
+    return header, np.loadtxt(folder / name, delimiter=",", skiprows=1, ndmin=2)
+
+
+def quantities(folder: Path) -> dict:
+    """The figures of one run: scalars, and the series the errors compare."""
+    summary = json.loads((folder / "summary.json").read_text())
+    res = summary["results"]
+    header, rows = _table(folder, "probes.csv")
+    series = {}
+    for p in PROBES:
+        cols = [header.index(f"{p}.u_{c}") for c in "xyz"]
+        series[p] = np.linalg.norm(rows[:, cols], axis=1)
+    lumen = [q for q in res["probes"] if q["name"].startswith("s")]
+    return {"t": rows[:, 0], "probe_displacement": series,
+            "peak_displacement": res["peak_displacement_cm"],
+            "smallest_gap": res.get("smallest_gap_cm"),
+            "peak_contact_pressure": res.get("peak_contact_pressure_kPa"),
+            "first_activation": np.array([q.get("first_activation_s", np.nan) for q in lumen]),
+            "wave_delay": res.get("activation_delay_s"),
+            "volume_defect": res.get("peak_volume_defect"),
+            "dofs": summary["mesh"].get("mechanics_dofs", 0) + summary["mesh"].get("ep_dofs", 0),
+            "wall_s": summary["phases"]["total"]["wall_s"],
+            "peak_rss_MiB": summary["memory"]["peak_rss_per_rank_MiB"],
+            "window_s": summary["time_window_s"],
+            "newton_its": res.get("mechanics", {}).get("newton_its")}
+
+
+def _rel(a, b) -> float | None:
+    if a is None or b is None or not np.isfinite(a) or not np.isfinite(b) or b == 0:
+        return None
+    return float(abs(a - b) / abs(b))
+
+
+def errors(q: dict, ref: dict) -> dict:
+    """Relative errors of the run ``q`` against the reference run ``ref``."""
+    out = {k: _rel(q[k], ref[k]) for k in ("peak_displacement", "smallest_gap",
+                                            "peak_contact_pressure", "wave_delay",
+                                            "volume_defect")}
+    l2 = []
+    for p in PROBES:
+        a, b = q["probe_displacement"][p], ref["probe_displacement"][p]
+        n = min(len(a), len(b))
+        if n and np.linalg.norm(b[:n]) > 0:
+            l2.append(np.linalg.norm(a[:n] - b[:n]) / np.linalg.norm(b[:n]))
+    out["probe_displacement_l2"] = float(max(l2)) if l2 else None
+    # activation times: the largest error over the tube relative to the reference's delay
+    # since the window's start (an absolute time would make any error look small)
+    t0 = ref["window_s"][0]
+    a, b = q["first_activation"], ref["first_activation"]
+    both = np.isfinite(a) & np.isfinite(b) & (b - t0 > 1e-9)
+    out["first_activation"] = float(np.max(np.abs(a[both] - b[both]) / (b[both] - t0))) \
+        if np.any(both) else None
+    return out
+
+
+def richardson(values: list[float], ratio: float) -> dict:
+    """Observed order and the finest value's error from three levels h, h/r, h/r^2 (coarse
+    first); ``asymptotic`` False where the differences do not shrink monotonically."""
+    q1, q2, q3 = values
+    d1, d2 = q2 - q1, q3 - q2
+    if d1 == 0 or d2 == 0 or np.sign(d1) != np.sign(d2) or abs(d2) >= abs(d1):
+        return {"asymptotic": False}
+    p = float(np.log(abs(d1 / d2)) / np.log(ratio))
+    extrapolated = q3 + d2 / (ratio ** p - 1.0)
+    return {"asymptotic": True, "order": p,
+            "finest_rel_error": _rel(q3, extrapolated), "extrapolated": float(extrapolated)}
+
+
+def run(out_dir, comm, quick: bool = False) -> dict:
+    out = prepare(out_dir, comm)
+    extra = ("warmup.duration_s=20", "time.end_time_s=24") if quick else ()
+    meshes = (0.5, 0.4) if quick else MESHES
+    levels = [(h, 0.1, 10) for h in meshes]
+    middle = meshes[len(meshes) // 2] if not quick else meshes[0]
+    levels += [] if quick else [(middle, t["dt_s"], t["mechanics_every"]) for t in TIME_LEVELS]
+    q = {}
+    for h, dt, every in levels:
+        q[(h, dt, every)] = quantities(_run(h, dt, every, comm, extra))
+        if comm.rank == 0:
+            print(f"bench coupled-convergence: h = {h:g} cm, dt = {dt:g} s, every {every}: "
+                  f"peak |u| {q[(h, dt, every)]['peak_displacement']:.4f} cm, wall "
+                  f"{q[(h, dt, every)]['wall_s']:.0f} s", flush=True)
+    finest = q[(meshes[-1], 0.1, 10)]
+    runs = []
+    for (h, dt, every), v in q.items():
+        ref = finest if (dt, every) == (0.1, 10) else q[(middle, 0.1, 10)]
+        runs.append({"mesh_size_cm": h, "dt_s": dt, "mechanics_every": every,
+                     "reference": "finest mesh" if ref is finest else f"h = {middle:g}, dt 0.1, every 10",
+                     "dofs": v["dofs"], "wall_s": v["wall_s"], "peak_rss_MiB": v["peak_rss_MiB"],
+                     "newton_its": v["newton_its"],
+                     "values": {k: v[k] for k in ("peak_displacement", "smallest_gap",
+                                                  "peak_contact_pressure", "wave_delay",
+                                                  "volume_defect")},
+                     "errors": errors(v, ref) if v is not ref else None})
+    rich = {}
+    if len(meshes) >= 3:
+        ratio = meshes[-2] / meshes[-1]
+        for key in ("peak_displacement", "smallest_gap", "peak_contact_pressure",
+                    "wave_delay", "volume_defect"):
+            vals = [q[(h, 0.1, 10)][key] for h in meshes[-3:]]
+            if all(v is not None for v in vals):
+                rich[key] = richardson(vals, ratio)
+    data = {"scene": SCENE, "window_s": finest["window_s"], "meshes_cm": list(meshes),
+            "qois": list(QOIS), "runs": runs, "richardson": rich,
+            "note": "errors relative to the finest mesh (time levels: to the middle mesh at "
+                    "dt 0.1 s, every 10); wall times are of this machine (2 cores, 2 ranks)"}
+    return save(out, "coupled-convergence", data, comm,
+                _figure(runs) if comm.rank == 0 else None)
+
+
+def _figure(runs):
+    plt = pyplot()
+    fig, axes = plt.subplots(2, 4, figsize=(16, 7), sharex=True)
+    for ax, key in zip(axes.ravel(), QOIS):
+        for kind, marker in (("mesh", "o-"), ("time", "s")):
+            sel = [r for r in runs if r["errors"] and r["errors"].get(key) is not None
+                   and ((r["dt_s"], r["mechanics_every"]) == (0.1, 10)) == (kind == "mesh")]
+            if sel:
+                ax.loglog([r["wall_s"] for r in sel], [max(r["errors"][key], 1e-6) for r in sel],
+                          marker, label=kind)
+                for r in sel:
+                    ax.annotate(f"{r['mesh_size_cm']:g}" if kind == "mesh" else
+                                f"dt {r['dt_s']:g}/{r['mechanics_every']}",
+                                (r["wall_s"], max(r["errors"][key], 1e-6)), fontsize=6,
+                                textcoords="offset points", xytext=(3, 3))
+        ax.axhline(0.05, color="grey", ls=":", lw=0.8)
+        ax.set_title(key.replace("_", " "), fontsize=9)
+        ax.set_xlabel("wall time [s]")
+    axes[0, 0].set_ylabel("relative error")
+    axes[1, 0].set_ylabel("relative error")
+    axes[0, 0].legend(fontsize=7)
+    axes.ravel()[-1].axis("off")
+    fig.tight_layout()
+    return fig
