@@ -2,6 +2,7 @@
 
 Other commands: ``scenes`` (list the built-in scenes), ``bench NAME [--out DIR]``,
 ``report DIR... [--out FILE.md]`` (Markdown with plots and a comparison table),
+``scaling collect DIR... [--out FILE.json]`` (a scaling study: docs/scaling.md),
 ``results`` (the five paper scenes side by side in docs/results.md).
 Single-dash options (``-ep_ts_type beuler``, ``-snes_monitor``, ``-log_view``) go to the PETSc
 options database, which is initialised with them before anything else is imported.
@@ -88,6 +89,25 @@ def _parser() -> argparse.ArgumentParser:
     report = sub.add_parser("report", help="Markdown page with plots from run directories")
     report.add_argument("runs", nargs="+", help="run directories (with summary.json)")
     report.add_argument("--out", default="results/report.md", help="Markdown file to write")
+    scaling = sub.add_parser("scaling", help="scaling studies (docs/scaling.md): 'collect "
+                                             "DIR...' -> JSON + PNG; 'weak-mesh N' the weak "
+                                             "study's --set arguments on N ranks")
+    scaling.add_argument("action", choices=("collect", "weak-mesh"))
+    scaling.add_argument("runs", nargs="+", help="collect: run directories; weak-mesh: ranks")
+    scaling.add_argument("--out", default="results/scaling.json", help="JSON to write (and "
+                         "the PNG beside it)")
+    scaling.add_argument("--reference", action="append", default=[], metavar="DIR",
+                         help="collect: a run of one of the meshes on fewer ranks, for the "
+                              "agreement only")
+    scaling.add_argument("--mesh-size-cm", type=float, default=0.5,
+                         help="weak-mesh: the 1-rank element size h_1 [cm]")
+    scaling.add_argument("--contact-mesh-size-cm", type=float, default=0.35,
+                         help="weak-mesh: the 1-rank facing-wall element size [cm]")
+    scaling.add_argument("--mode", default="size", choices=("size", "refine"),
+                         help="weak-mesh: h = h_1 N^(-exponent), or uniform refinement")
+    scaling.add_argument("--exponent", type=float, default=0.5,
+                         help="weak-mesh: h = h_1 N^(-exponent) (1/2: the wall one cell "
+                              "thick; 1/3 for meshes finer than the wall)")
     results = sub.add_parser("results", help="run the five paper scenes (coarse) and write the "
                                              "comparison page docs/results.md")
     results.add_argument("--out", default="docs/results.md", help="Markdown file to write")
@@ -134,7 +154,7 @@ def _main(ours: list[str], comm) -> int:
         logging.basicConfig(level=logging.INFO, stream=sys.__stderr__)
     else:
         logging.getLogger().addFilter(_QuietCompiler(comm.rank))
-    commands = {"run", "scenes", "bench", "report", "results", "-h", "--help"}
+    commands = {"run", "scenes", "bench", "report", "results", "scaling", "-h", "--help"}
     if not ours or ours[0] not in commands:
         ours = ["run"] + ours
     try:
@@ -155,6 +175,10 @@ def _main(ours: list[str], comm) -> int:
             if comm.rank == 0:
                 from parallel_gut.post.report import write
                 print(f"wrote {write(args.runs, args.out)}")
+            return 0
+        if args.command == "scaling":
+            if comm.rank == 0:
+                _scaling(args)
             return 0
         if args.command == "results":
             from parallel_gut.post.results import write as write_results
@@ -187,6 +211,22 @@ def _main(ours: list[str], comm) -> int:
     except (ConfigError, OutputError) as err:
         return _fail(comm, str(err))
     return _run(cfg, args, comm)
+
+
+def _scaling(args) -> None:
+    """``scaling collect DIR... [--reference DIR] [--out FILE]`` and ``scaling weak-mesh N``
+    (parallel_gut/post/scaling.py)."""
+    from parallel_gut.config import ConfigError
+    from parallel_gut.post import scaling
+    if args.action == "weak-mesh":
+        if len(args.runs) != 1 or not args.runs[0].isdigit():
+            raise ConfigError("scaling weak-mesh: give one rank count, e.g. 'weak-mesh 8'")
+        print(" ".join(scaling.weak_mesh_sets(int(args.runs[0]), args.mesh_size_cm,
+                                              args.contact_mesh_size_cm, args.mode,
+                                              args.exponent)))
+        return
+    out = scaling.write(args.runs, args.out, args.reference)
+    print(f"wrote {out} and {out.with_suffix('.png')}")
 
 
 #: How long a rank that failed waits at the end for the others before it aborts them all.

@@ -69,12 +69,14 @@ class ParallelSearch:
     """The search of :mod:`this module <parallel_gut.contact.search>` on a ContactSurface.
 
     ``numbering`` (n_local, gdim): the global index in the solver's matrix of every local
-    unrolled dof of V. ``counts``: updates, skipped, records_sent, records_unpruned."""
+    unrolled dof of V. ``counts`` (this rank's): updates, skipped, records_sent,
+    records_received, records_unpruned; :meth:`per_rank_counts` gathers them."""
 
     def __init__(self, surface, cfg, radius: float, numbering, timer):
         self.surface, self.cfg, self.radius, self.timer = surface, cfg, radius, timer
         self.numbering = numbering
-        self.counts = {"updates": 0, "skipped": 0, "records_sent": 0, "records_unpruned": 0}
+        self.counts = {"updates": 0, "skipped": 0, "records_sent": 0, "records_received": 0,
+                       "records_unpruned": 0}
 
     def __call__(self, x, normals) -> Pairing | None:
         """Search at positions ``x`` with nodal ``normals`` (both (n_local, gdim)); None if
@@ -157,8 +159,21 @@ class ParallelSearch:
             rd = np.concatenate([[0], np.cumsum(rc)[:-1]])
             comm.Alltoallv([send, (sc, sd), MPI.DOUBLE], [recv, (rc, rd), MPI.DOUBLE])
             recv = recv.reshape(-1, width + 1)
+        self.counts["records_received"] += len(recv)
         surface = np.rint(recv[:, -1]).astype(int)
         return [recv[surface == s, :-1] for s in (0, 1)]
+
+    def per_rank_counts(self) -> dict:
+        """Records sent and received by each rank over all searches (lists over ranks,
+        ``records_sent_per_rank``/``records_received_per_rank``) and the number of sub-facets
+        of both surfaces (``surface_sub_facets``: what one rank would receive per search
+        without pruning); collective."""
+        mine = [self.counts["records_sent"], self.counts["records_received"],
+                sum(len(f) for f in self.surface.sub_facets)]
+        every = np.array(self.surface.comm.allgather(mine), dtype=np.int64)
+        return {"records_sent_per_rank": every[:, 0].tolist(),
+                "records_received_per_rank": every[:, 1].tolist(),
+                "surface_sub_facets": int(every[:, 2].sum())}
 
     def _local(self, s, x, normals, rec):
         """Owned points of surface ``s`` against the received facets ``rec`` of the other;

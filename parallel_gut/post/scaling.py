@@ -1,0 +1,324 @@
+"""``python -m parallel_gut scaling collect DIR... [--out FILE]``: a scaling study's runs ->
+JSON + PNG (docs/scaling.md).
+
+Each DIR is a run directory (summary.json, probes.csv) of the same scene on some number of
+ranks. Runs on one mesh form a *strong* study; runs on a mesh family with about constant
+dofs per rank (:func:`weak_mesh_sets`) a *weak* one. From each summary the study takes
+
+* wall times: the whole run, the coupled window (the ``coupled.*`` log stages: the EP
+  warm-up and the set-up -- mesh, JIT forms -- left out, since they are cached or done
+  once), and the mechanics; per stage, and for the mechanics PETSc's own events of its
+  Newton-Krylov solve in the ``coupled.mechanics`` stage (parallel_gut/timing.py);
+* speed-up S = t_base / t_N against the run on the fewest ranks n_base, and parallel
+  efficiency E = S n_base / N (strong) or t_base / t_N (weak, the dofs per rank held;
+  ``efficiency_per_dof`` corrects it by the ratio of dofs per rank, which a gmsh family
+  keeps only to about 15 %);
+* counts, which do not depend on the machine: Newton and Krylov iterations (Krylov per
+  Newton against the mechanics' dofs, and its growth per doubling of dofs), contact records
+  each rank sent and received per search against the surface's sub-facets, and peak memory
+  per rank;
+* agreement: every run against the run on fewest ranks of the same mesh (its own study's
+  base, or one of the ``references``: 1-rank runs of the weak study's meshes): the largest
+  probe difference relative to the largest probe value, and peak |u|.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from parallel_gut.config import ConfigError
+
+#: Stage groups of the coupled window (parallel_gut/timing.py STAGES)
+COUPLED_STAGES = ("coupled.ep", "coupled.mechanics", "coupled.output")
+#: PETSc events of the mechanics' solve reported per run (their coupled.mechanics stage) and
+#: this package's phases inside the mechanics
+MECHANICS_EVENTS = ("SNESSolve", "SNESFunctionEval", "SNESJacobianEval", "KSPSolve",
+                    "PCSetUp", "PCApply", "MatAXPY")
+MECHANICS_PHASES = ("mechanics.residual", "mechanics.jacobian", "contact.update",
+                    "contact.search", "contact.exchange", "contact.tangent", "contact.refresh")
+
+
+# --------------------------------------------------------------------------------------------
+# The weak study's mesh family
+def weak_mesh_sets(ranks: int, mesh_size_cm: float = 0.5, contact_mesh_size_cm: float = 0.35,
+                   mode: str = "size", exponent: float = 0.5) -> list[str]:
+    """The ``--set`` overrides of the weak study's mesh on ``ranks`` ranks.
+
+    ``mode = "size"``: the U-tube's element sizes h = h_1 ranks^(-exponent) (the facing
+    walls' size likewise). Cells ~ h^-2 while h exceeds the wall thickness (0.3 cm: one cell
+    through the wall, the mesh is a meshed surface), ~ h^-3 once the wall is resolved; the
+    default exponent 1/2 fits the first regime, where the studies of this machine are
+    (measured with h_1 = 0.5 cm: 8 012, 15 272, 30 276, 74 192 mechanics dofs on 1, 2, 4,
+    8 ranks, i.e. 7 600-9 300 per rank; with 1/3 the dofs per rank fell to 3 785 on 8).
+    Use 1/3 for meshes finer than the wall. Every rank count gets its own gmsh mesh (made
+    on rank 0, cached in meshes/).
+    ``mode = "refine"``: the stored coarse mesh refined uniformly in parallel,
+    ``geometry.refinements = k`` with 8^k = ranks (once that option exists; exactly 8x the
+    cells per level, and no gmsh of the large mesh on one rank)."""
+    if ranks < 1:
+        raise ConfigError(f"scaling: ranks must be >= 1, not {ranks}")
+    if mode == "size":
+        f = ranks ** (-exponent)
+        return ["--set", f"geometry.tube.mesh_size_cm={mesh_size_cm * f:.6g}",
+                "--set", f"geometry.tube.contact_mesh_size_cm={contact_mesh_size_cm * f:.6g}"]
+    if mode == "refine":
+        k = round(math.log(ranks, 8))
+        if 8 ** k != ranks:
+            raise ConfigError(f"scaling: mode 'refine' needs ranks = 8^k (1, 8, 64, ...), "
+                              f"not {ranks}")
+        return ["--set", f"geometry.tube.mesh_size_cm={mesh_size_cm:.6g}",
+                "--set", f"geometry.tube.contact_mesh_size_cm={contact_mesh_size_cm:.6g}",
+                "--set", f"geometry.refinements={k}"]
+    raise ConfigError(f"scaling: unknown mesh mode {mode!r} (size, refine)")
+
+
+# --------------------------------------------------------------------------------------------
+# One run
+def _read(folder: Path) -> dict:
+    path = folder / "summary.json"
+    if not path.exists():
+        raise ConfigError(f"{folder}: not a run directory (no summary.json)")
+    summary = json.loads(path.read_text())
+    if summary.get("interrupted") or "phases" not in summary:
+        raise ConfigError(f"{folder}: the run did not finish (summary.json)")
+    return summary
+
+
+def _probes(folder: Path):
+    path = folder / "probes.csv"
+    if not path.exists():
+        return None
+    with open(path) as fh:
+        header = fh.readline().strip().split(",")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return header, data
+
+
+def _wall(phases: dict, name: str, stage: str | None = None) -> float:
+    entry = phases.get(name)
+    if entry is None:
+        return 0.0
+    if stage is None:
+        return float(entry["wall_s"])
+    return float(entry.get("stages", {}).get(stage, {}).get("wall_s", 0.0))
+
+
+def _calls(phases: dict, name: str, stage: str | None = None) -> int:
+    entry = phases.get(name)
+    if entry is None:
+        return 0
+    if stage is None:
+        return int(entry["calls"])
+    return int(entry.get("stages", {}).get(stage, {}).get("calls", 0))
+
+
+def _sum_lists(lists):
+    """Element-wise sum of per-rank lists; None if any is missing."""
+    lists = list(lists)
+    if not lists or any(v is None for v in lists):
+        return None
+    return [int(x) for x in np.sum(np.array(lists, dtype=np.int64), axis=0)]
+
+
+def run_record(folder) -> dict:
+    """The study's numbers of one run directory (see the module docstring)."""
+    folder = Path(folder)
+    s = _read(folder)
+    phases, results = s["phases"], s.get("results", {})
+    stages = phases["total"].get("stages", {})
+    mech = results.get("mechanics", {})
+    contact = results.get("contact", {})
+    ranks = int(s["ranks"])
+    dofs = int(s["mesh"].get("mechanics_dofs", 0))
+    searches = max(int(contact.get("updates", 0)) - int(contact.get("skipped", 0)), 0)
+    pairs = list(contact.get("pairs", {}).values()) or [contact]   # several contact pairs:
+    sent = _sum_lists(p.get("records_sent_per_rank") for p in pairs)   # their records add up
+    received = _sum_lists(p.get("records_received_per_rank") for p in pairs)
+    if sent is not None:
+        contact = {**contact, "surface_sub_facets": sum(p.get("surface_sub_facets") or 0
+                                                        for p in pairs)}
+    record = {
+        "folder": str(folder), "ranks": ranks, "scene": s.get("scene"),
+        "cells": int(s["mesh"]["cells"]), "vertices": int(s["mesh"]["vertices"]),
+        "mechanics_dofs": dofs, "dofs_per_rank": dofs / ranks,
+        "mesh_size_cm": s["config"]["geometry"]["tube"]["mesh_size_cm"],
+        "wall_s": {"total": float(phases["total"]["wall_s"]),
+                   "coupled": sum(stages.get(k, {}).get("wall_s", 0.0) for k in COUPLED_STAGES),
+                   "mechanics": _wall(phases, "mechanics"), "ep": _wall(phases, "ep")},
+        "stages_wall_s": {k: v["wall_s"] for k, v in stages.items()},
+        "mechanics_events": {n: {"wall_s": _wall(phases, n, "coupled.mechanics"),
+                                 "calls": _calls(phases, n, "coupled.mechanics")}
+                             for n in MECHANICS_EVENTS if n in phases},
+        "mechanics_phases": {n: {"wall_s": _wall(phases, n), "calls": _calls(phases, n)}
+                             for n in MECHANICS_PHASES if n in phases},
+        "newton_its": int(mech.get("newton_its", 0)), "krylov_its": int(mech.get("krylov_its", 0)),
+        "krylov_its_per_newton": float(mech.get("krylov_its", 0)) / max(mech.get("newton_its", 0), 1),
+        "peak_rss_per_rank_MiB": float(s.get("memory", {}).get("peak_rss_per_rank_MiB", 0.0)),
+        "peak_displacement_cm": results.get("peak_displacement_cm"),
+    }
+    if sent is not None:
+        per = max(searches, 1)
+        record["contact"] = {
+            "searches": searches, "surface_sub_facets": contact.get("surface_sub_facets"),
+            "records_sent_per_rank_per_search": [v / per for v in sent],
+            "records_received_per_rank_per_search": [v / per for v in received],
+            "max_sent_per_search": max(sent) / per, "max_received_per_search": max(received) / per,
+            "records_unpruned": contact.get("records_unpruned")}
+        if contact.get("surface_sub_facets"):
+            record["contact"]["max_received_over_surface"] = (
+                max(received) / per / contact["surface_sub_facets"])
+    return record
+
+
+def agreement(folder, reference) -> dict:
+    """``folder`` against ``reference`` (the same scene and mesh): the largest probe
+    difference over the common output times relative to the largest |value| of the
+    reference, and the relative difference of peak |u|."""
+    a, b = _probes(Path(folder)), _probes(Path(reference))
+    out = {"reference": str(reference)}
+    if a is not None and b is not None and a[0] == b[0] and len(a[1]) and len(b[1]):
+        common, ia, ib = np.intersect1d(np.round(a[1][:, 0], 9), np.round(b[1][:, 0], 9),
+                                        return_indices=True)
+        if len(common):
+            da, db = a[1][ia, 1:], b[1][ib, 1:]
+            scale = max(float(np.nanmax(np.abs(db))), 1e-300)
+            out["max_probe_difference_rel"] = float(np.nanmax(np.abs(da - db)) / scale)
+            out["common_output_times"] = int(len(common))
+    pa = json.loads((Path(folder) / "summary.json").read_text())["results"].get(
+        "peak_displacement_cm")
+    pb = json.loads((Path(reference) / "summary.json").read_text())["results"].get(
+        "peak_displacement_cm")
+    if pa is not None and pb:
+        out["peak_displacement_rel"] = abs(pa - pb) / abs(pb)
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# The study
+def collect(folders, references=()) -> dict:
+    """The study of run directories ``folders`` (plus ``references`` for agreement only)."""
+    if not folders:
+        raise ConfigError("scaling collect: no run directories given")
+    runs = sorted((run_record(f) for f in folders), key=lambda r: (r["ranks"], r["cells"]))
+    refs = [run_record(f) for f in references]
+    if len({r["scene"] for r in runs + refs}) > 1:
+        raise ConfigError("scaling collect: the runs are of different scenes")
+    kind = "strong" if len({(r["cells"], r["vertices"]) for r in runs}) == 1 else "weak"
+    if kind == "weak" and len({r["ranks"] for r in runs}) < len(runs):
+        raise ConfigError("scaling collect: a weak study has one run per rank count (give "
+                          "runs of the same meshes on fewer ranks as --reference)")
+    base = runs[0]
+    for r in runs:
+        speedup = {k: base["wall_s"][k] / r["wall_s"][k] if r["wall_s"][k] > 0 else None
+                   for k in base["wall_s"]}
+        r["speedup"] = speedup
+        r["efficiency"] = {k: (None if v is None else
+                               v * base["ranks"] / r["ranks"] if kind == "strong" else v)
+                           for k, v in speedup.items()}
+        if kind == "weak":   # the dofs per rank of a gmsh family are only about constant
+            ratio = r["dofs_per_rank"] / base["dofs_per_rank"]
+            r["efficiency_per_dof"] = {k: None if v is None else v * ratio
+                                       for k, v in speedup.items()}
+        same_mesh = [q for q in runs + refs if (q["cells"], q["vertices"]) ==
+                     (r["cells"], r["vertices"]) and q["ranks"] < r["ranks"]]
+        if same_mesh:
+            ref = min(same_mesh, key=lambda q: q["ranks"])
+            r["agreement"] = {"reference_ranks": ref["ranks"],
+                              **agreement(r["folder"], ref["folder"])}
+    growth = []
+    for prev, r in zip(runs, runs[1:]):
+        if r["mechanics_dofs"] > prev["mechanics_dofs"] and prev["krylov_its_per_newton"] > 0:
+            doublings = math.log2(r["mechanics_dofs"] / prev["mechanics_dofs"])
+            growth.append((r["krylov_its_per_newton"] / prev["krylov_its_per_newton"])
+                          ** (1.0 / doublings))
+    return {"kind": kind, "scene": base["scene"], "base_ranks": base["ranks"],
+            "runs": runs, "references": refs,
+            "krylov_growth_per_dof_doubling": growth,
+            "timings_note": "wall times are of the machine the runs ran on; iteration, "
+                            "record and memory figures are counts"}
+
+
+def plot(study: dict, out_png) -> None:
+    """Speed-up / efficiency, per-stage breakdown, mechanics events, Krylov per Newton
+    against dofs, contact records per rank, peak memory per rank."""
+    from parallel_gut.bench.common import pyplot
+    plt = pyplot()
+    runs = study["runs"]
+    ranks = np.array([r["ranks"] for r in runs])
+    fig, axes = plt.subplots(2, 3, figsize=(15, 8.5))
+    ax = axes[0, 0]
+    key = "speedup" if study["kind"] == "strong" else "efficiency"
+    for measure, style in (("total", "o-"), ("coupled", "s-"), ("mechanics", "^-")):
+        ax.plot(ranks, [r[key][measure] or np.nan for r in runs], style, label=measure)
+    ideal = ranks / ranks[0] if study["kind"] == "strong" else np.ones_like(ranks, float)
+    ax.plot(ranks, ideal, "k--", lw=0.8, label="ideal")
+    ax.set(xlabel="ranks", ylabel="speed-up" if key == "speedup" else "weak efficiency",
+           title=f"{study['kind']} scaling: {study['scene']} (timings)")
+    ax.legend(fontsize=8)
+    ax = axes[0, 1]
+    bottom = np.zeros(len(runs))
+    labels = [f"{r['ranks']}r\n{r['mechanics_dofs'] // 1000}k" for r in runs]
+    for stage in ("setup", "warmup", *COUPLED_STAGES):
+        vals = np.array([r["stages_wall_s"].get(stage, 0.0) for r in runs])
+        ax.bar(labels, vals, bottom=bottom, label=stage)
+        bottom += vals
+    ax.set(ylabel="wall [s]", title="wall time per log stage (timings)")
+    ax.legend(fontsize=8)
+    ax = axes[0, 2]      # nested events overlap (PCSetUp partly inside PCApply): not stacked
+    names = ["mechanics", "SNESJacobianEval", "SNESFunctionEval", "KSPSolve", "PCSetUp",
+             "PCApply", "contact.update"]
+    width = 0.8 / len(names)
+    for j, name in enumerate(names):
+        vals = [r["wall_s"]["mechanics"] if name == "mechanics" else
+                r["mechanics_events"].get(name, r["mechanics_phases"].get(name, {}))
+                .get("wall_s", 0.0) for r in runs]
+        ax.bar(np.arange(len(runs)) + (j - len(names) / 2 + 0.5) * width, vals, width,
+               label=name)
+    ax.set_xticks(np.arange(len(runs)), labels)
+    ax.set(ylabel="wall [s]", title="mechanics: phase and PETSc events (timings)")
+    ax.legend(fontsize=7)
+    ax = axes[1, 0]
+    ax.plot([r["mechanics_dofs"] for r in runs], [r["krylov_its_per_newton"] for r in runs], "o-")
+    for r in runs:
+        ax.annotate(f"{r['ranks']}r", (r["mechanics_dofs"], r["krylov_its_per_newton"]),
+                    fontsize=8)
+    ax.set(xscale="log", xlabel="mechanics dofs", ylabel="Krylov its per Newton",
+           title="Krylov iterations per Newton (counts)")
+    ax = axes[1, 1]
+    with_contact = [r for r in runs if "contact" in r]
+    if with_contact:
+        cr = np.array([r["ranks"] for r in with_contact])
+        ax.plot(cr, [r["contact"]["max_sent_per_search"] for r in with_contact], "o-",
+                label="max sent / rank")
+        ax.plot(cr, [np.mean(r["contact"]["records_sent_per_rank_per_search"])
+                     for r in with_contact], "s-", label="mean sent / rank")
+        ax.plot(cr, [r["contact"]["max_received_per_search"] for r in with_contact], "^-",
+                label="max received / rank")
+        ax.plot(cr, [r["contact"]["surface_sub_facets"] for r in with_contact], "k--", lw=0.8,
+                label="surface sub-facets (all)")
+        ax.legend(fontsize=8)
+    ax.set(xlabel="ranks", ylabel="records per search", title="contact records per rank (counts)")
+    ax = axes[1, 2]
+    ax.plot(ranks, [r["peak_rss_per_rank_MiB"] for r in runs], "o-")
+    ax.set(xlabel="ranks", ylabel="MiB", ylim=(0, None),
+           title="peak memory per rank (max over ranks)")
+    for ax in (axes[0, 0], axes[1, 1], axes[1, 2]):
+        ax.set_xscale("log", base=2)
+        ax.set_xticks(ranks, [str(n) for n in ranks])
+        ax.minorticks_off()
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+
+def write(folders, out_file, references=()) -> Path:
+    """collect + plot: ``out_file`` (JSON) and the PNG beside it."""
+    study = collect(folders, references)
+    out = Path(out_file)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(study, indent=1) + "\n")
+    plot(study, out.with_suffix(".png"))
+    return out
