@@ -136,7 +136,9 @@ def test_restart_equals_continuous(tmp_path):
     a = np.loadtxt(tmp_path / "full" / "probes.csv", delimiter=",", skiprows=1)
     b = np.loadtxt(tmp_path / "resumed" / "probes.csv", delimiter=",", skiprows=1)
     assert np.allclose(b[:, 0], a[-len(b):, 0])
-    assert np.max(np.abs(b[:, 1:] - a[-len(b):, 1:])) <= 1e-10
+    # equal to the Newton tolerance: the lagged preconditioner (and the Eisenstat-Walker
+    # Krylov tolerances) start afresh after a restart, so the iterates differ within it
+    assert np.max(np.abs(b[:, 1:] - a[-len(b):, 1:])) <= 1e-9 * np.max(np.abs(a[:, 1:]))
     assert resumed["results"]["peak_displacement_cm"] <= continuous["results"]["peak_displacement_cm"] + 1e-10
 
 

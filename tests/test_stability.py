@@ -18,7 +18,9 @@ from parallel_gut.guards import nonfinite_arrays
 
 FIELDS = ("smc_potential", "smc_recovery", "icc_potential", "icc_recovery")
 CABLE = ["ep-cable", "--set", "output.fields=false"]
-SHORT_MESENTERY = ["mesentery", "--set", "output.fields=false", "--set", "time.end_time_s=101"]
+# the window these tests were written for: the first coupled second after a 100 s warm-up
+SHORT_MESENTERY = ["mesentery", "--set", "output.fields=false", "--set", "warmup.duration_s=100",
+                   "--set", "time.end_time_s=101"]
 
 
 def _run_script(script: str, args, cwd, ranks: int = 1, timeout: int = 600):

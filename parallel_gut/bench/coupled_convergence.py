@@ -75,7 +75,8 @@ def quantities(folder: Path) -> dict:
             "peak_displacement": res["peak_displacement_cm"],
             "smallest_gap": res.get("smallest_gap_cm"),
             "peak_contact_pressure": res.get("peak_contact_pressure_kPa"),
-            "first_activation": np.array([q.get("first_activation_s", np.nan) for q in lumen]),
+            "first_activation": np.array([np.nan if q.get("first_activation_s") is None
+                                          else q["first_activation_s"] for q in lumen], float),
             "wave_delay": res.get("activation_delay_s"),
             "volume_defect": res.get("peak_volume_defect"),
             "dofs": summary["mesh"].get("mechanics_dofs", 0) + summary["mesh"].get("ep_dofs", 0),

@@ -40,7 +40,9 @@ from parallel_gut.solvers.options import temporary
 
 NAME = "mechanics-solvers"
 SCENE = "mesentery"
-SETTINGS = ["output.fields=false"]
+#: the window the committed figures were measured on (the default scene's before it became
+#: 170-205 s): the first proximal contraction after a 100 s warm-up
+SETTINGS = ["output.fields=false", "warmup.duration_s=100", "time.end_time_s=111"]
 PREFIX = "mech_"
 LEGACY, DEFAULT = "fieldsplit-legacy", "fieldsplit"
 

@@ -55,7 +55,7 @@ from parallel_gut.bench.common import prepare, pyplot, save
 NAME = "stability"
 SCENE = "mesentery"
 END_TIME_S = 106.0
-BASE = [f"time.end_time_s={END_TIME_S:g}", "output.fields=false"]
+BASE = ["warmup.duration_s=100", f"time.end_time_s={END_TIME_S:g}", "output.fields=false"]
 DEFAULTS = {"penalty_scale": 1.0, "dt_s": 0.1, "mechanics_every": 10, "beta_l": 0.3,
             "beta_c": 0.3, "max_shortening": 0.5, "mesh_size_cm": 0.35,
             "augmented_lagrangian": False, "linear_solver": "fieldsplit"}
