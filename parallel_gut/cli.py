@@ -181,8 +181,16 @@ def _main(ours: list[str], comm) -> int:
                 _scaling(args)
             return 0
         if args.command == "results":
+            from parallel_gut.failures import EXIT_NUMERICAL, NumericalFailure
             from parallel_gut.post.results import write as write_results
-            page = write_results(args.out, args.runs, comm)
+            try:
+                page = write_results(args.out, args.runs, comm)
+            except NumericalFailure as failure:   # one scene failed: exit 3 as `run` does
+                if comm.rank == 0:
+                    print(f"failed: results: {failure} (step {failure.step}, t = "
+                          f"{failure.time_s:g} s); the scenes that completed are kept in "
+                          f"{args.runs}, the page is not written", file=sys.stderr, flush=True)
+                return EXIT_NUMERICAL
             if comm.rank == 0:
                 print(f"wrote {page}")
             return 0

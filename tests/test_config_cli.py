@@ -124,3 +124,21 @@ def test_form_compiler_log_is_quiet_unless_verbose(tmp_path):
     if compat.versions()["dolfinx"].startswith("0.5"):
         # dolfinx 0.5's setuptools logs every gcc call; on 0.9 the build logs nothing at INFO
         assert "libffcx_" in verbose
+
+
+def test_results_command_exits_3_when_a_scene_fails(tmp_path, monkeypatch, capsys):
+    """A scene of `results` that fails numerically ends the command as `run` would: exit 3,
+    one `failed:` line naming the failure, no page written (and no traceback)."""
+    from parallel_gut import cli, simulation
+    from parallel_gut.failures import EXIT_NUMERICAL, NumericalFailure
+
+    def diverge(cfg, out, comm, restart=None):
+        raise NumericalFailure("mechanics: no convergence after 8 cut-backs", step="mechanics",
+                               time_s=171.0, quantity="u")
+    monkeypatch.setattr(simulation, "run_scene", diverge)
+    page = tmp_path / "page.md"
+    status = cli.main(["results", "--runs", str(tmp_path / "runs"), "--out", str(page)])
+    err = capsys.readouterr().err
+    assert status == EXIT_NUMERICAL == 3
+    assert "failed: results: mechanics: no convergence" in err and "t = 171 s" in err
+    assert not page.exists()
