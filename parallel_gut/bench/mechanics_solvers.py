@@ -88,14 +88,10 @@ def _probe_displacements(folder) -> np.ndarray:
     return rows[:, cols]
 
 
-def _stage_calls(phases: dict, event: str, stage: str = "coupled.mechanics"):
+def _in_stage(phases: dict, event: str, key: str, stage: str = "coupled.mechanics"):
+    """``key`` (calls, wall_s) of ``event`` in the log ``stage``, else over the run."""
     entry = phases.get(event, {})
-    return entry.get("stages", {}).get(stage, {}).get("calls", entry.get("calls"))
-
-
-def _stage_wall(phases: dict, event: str, stage: str = "coupled.mechanics"):
-    entry = phases.get(event, {})
-    return entry.get("stages", {}).get(stage, {}).get("wall_s", entry.get("wall_s"))
+    return entry.get("stages", {}).get(stage, {}).get(key, entry.get(key))
 
 
 def _one(label, preset, options, folder: Path, comm) -> tuple[dict, np.ndarray]:
@@ -111,9 +107,9 @@ def _one(label, preset, options, folder: Path, comm) -> tuple[dict, np.ndarray]:
            "newton_its": mech["newton_its"], "krylov_its": mech["krylov_its"],
            "krylov_its_per_newton": mech["krylov_its_per_newton"],
            "cutbacks": mech["cutbacks"],
-           "pc_setup_calls": _stage_calls(phases, "PCSetUp"),
-           "jacobian_wall_s": _stage_wall(phases, "SNESJacobianEval"),
-           "ksp_wall_s": _stage_wall(phases, "KSPSolve"),
+           "pc_setup_calls": _in_stage(phases, "PCSetUp", "calls"),
+           "jacobian_wall_s": _in_stage(phases, "SNESJacobianEval", "wall_s"),
+           "ksp_wall_s": _in_stage(phases, "KSPSolve", "wall_s"),
            "peak_displacement_cm": results["peak_displacement_cm"],
            "smallest_gap_cm": results["smallest_gap_cm"],
            "peak_contact_pressure_kPa": results["peak_contact_pressure_kPa"]}

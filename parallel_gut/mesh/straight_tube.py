@@ -24,6 +24,7 @@ from parallel_gut import compat
 from parallel_gut.config import GeometryConfig
 from parallel_gut.mesh import centreline as cl
 from parallel_gut.mesh.domain import Domain, GeometryError
+from parallel_gut.mesh.gmsh_build import build_on_rank0
 from parallel_gut.mesh.tags import END_DISTAL, END_PROXIMAL, FACET_NAMES, LUMEN, OUTER, ZONE_ID
 
 #: the tags a straight tube carries (no contact surfaces)
@@ -32,24 +33,11 @@ TAGS = (END_PROXIMAL, END_DISTAL, OUTER, LUMEN)
 
 def build_straight_tube(cfg: GeometryConfig, comm) -> Domain:
     """The tagged straight tube ``cfg.tube`` describes (built on rank 0, distributed)."""
-    import gmsh
     t = cfg.tube
-    error = None
-    gmsh.initialize()
-    gmsh.option.setNumber("General.Terminal", 0)
-    gmsh.model.add("straight_tube")
-    try:
-        if comm.rank == 0:
-            _gmsh_model(t.outer_radius_cm, t.outer_radius_cm - t.wall_thickness_cm,
-                        t.limb_length_cm, t.mesh_size_cm)
-    except Exception as exc:  # reported on every rank below, never raised inside a collective
-        error = f"gmsh failed to build the straight tube: {exc}"
-    error = comm.bcast(error, root=0)
-    if error:
-        gmsh.finalize()
-        raise GeometryError(error)
-    mesh, _, facet_tags = compat.model_to_mesh(gmsh.model, comm, 0, gdim=3)
-    gmsh.finalize()
+    mesh, _, facet_tags = build_on_rank0(
+        comm, "straight_tube", lambda: _gmsh_model(
+            t.outer_radius_cm, t.outer_radius_cm - t.wall_thickness_cm, t.limb_length_cm,
+            t.mesh_size_cm), "straight tube")
     return _with_zones(mesh, facet_tags, cfg)
 
 

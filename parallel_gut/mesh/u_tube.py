@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from parallel_gut import compat
 from parallel_gut.config import GeometryConfig
 from parallel_gut.mesh import centreline as cl
 from parallel_gut.mesh.domain import GeometryError, zone_intervals
+from parallel_gut.mesh.gmsh_build import build_on_rank0
 from parallel_gut.mesh.tags import (CONTACT_1, CONTACT_2, END_DISTAL, END_PROXIMAL, FACET_NAMES,
                                     LUMEN, OUTER, ZONE_ID)
 
@@ -31,24 +31,10 @@ def tube_centreline(cfg: GeometryConfig) -> cl.Centreline:
 
 def gmsh_u_tube(cfg: GeometryConfig, line: cl.Centreline, comm):
     """(mesh, cell_tags, facet_tags) of the tube, built on rank 0 and distributed on ``comm``."""
-    import gmsh
     t = cfg.tube
     r_out, r_in = t.outer_radius_cm, t.outer_radius_cm - t.wall_thickness_cm
-    error = None
-    gmsh.initialize()
-    gmsh.option.setNumber("General.Terminal", 0)
-    gmsh.model.add("u_tube")
-    try:
-        if comm.rank == 0:
-            _gmsh_model(cfg, line, r_out, r_in)
-    except Exception as exc:  # reported on every rank below, never raised inside a collective
-        error = f"gmsh failed to build the U-tube: {exc}"
-    error = comm.bcast(error, root=0)
-    if error:
-        gmsh.finalize()
-        raise GeometryError(error)
-    mesh, cell_tags, facet_tags = compat.model_to_mesh(gmsh.model, comm, 0, gdim=3)
-    gmsh.finalize()
+    mesh, cell_tags, facet_tags = build_on_rank0(
+        comm, "u_tube", lambda: _gmsh_model(cfg, line, r_out, r_in), "U-tube")
     cell_tags.name, facet_tags.name = "cell_tags", "facet_tags"
     return mesh, cell_tags, facet_tags
 

@@ -20,7 +20,7 @@ TABLE_KEYS = [("peak_displacement_cm", "peak |u| [cm]"), ("smallest_gap_cm", "sm
               ("activation_delay_s", "activation delay across zones [s]")]
 
 
-def _read_table(path: Path):
+def read_table(path: Path):
     """(columns, data) of a probe table (probes.csv, traces.csv); ([], empty) if absent."""
     if not path.exists():
         return [], np.zeros((0, 0))
@@ -39,9 +39,9 @@ def read_run(folder: Path) -> dict:
     if not summary_file.exists():
         raise ConfigError(f"{folder}: not a run directory (no summary.json)")
     summary = json.loads(summary_file.read_text())
-    columns, data = _read_table(folder / "traces.csv")
+    columns, data = read_table(folder / "traces.csv")
     if len(data) < 2:
-        columns, data = _read_table(folder / "probes.csv")
+        columns, data = read_table(folder / "probes.csv")
     return {"folder": folder, "summary": summary, "columns": columns, "data": data}
 
 

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from parallel_gut.config import ConfigError
+from parallel_gut.post.report import read_table
 
 #: Stage groups of the coupled window (parallel_gut/timing.py STAGES)
 COUPLED_STAGES = ("coupled.ep", "coupled.mechanics", "coupled.output")
@@ -87,32 +88,23 @@ def _read(folder: Path) -> dict:
     return summary
 
 
-def _probes(folder: Path):
-    path = folder / "probes.csv"
-    if not path.exists():
-        return None
-    with open(path) as fh:
-        header = fh.readline().strip().split(",")
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    return header, data
-
-
-def _wall(phases: dict, name: str, stage: str | None = None) -> float:
-    entry = phases.get(name)
-    if entry is None:
-        return 0.0
-    if stage is None:
-        return float(entry["wall_s"])
-    return float(entry.get("stages", {}).get(stage, {}).get("wall_s", 0.0))
-
-
-def _calls(phases: dict, name: str, stage: str | None = None) -> int:
+def _stage_value(phases: dict, name: str, key: str, stage: str | None = None):
+    """``key`` (wall_s, calls) of phase ``name``, over the run or in one log ``stage``;
+    0 where the phase (or its stage) is absent."""
     entry = phases.get(name)
     if entry is None:
         return 0
     if stage is None:
-        return int(entry["calls"])
-    return int(entry.get("stages", {}).get(stage, {}).get("calls", 0))
+        return entry[key]
+    return entry.get("stages", {}).get(stage, {}).get(key, 0)
+
+
+def _wall(phases: dict, name: str, stage: str | None = None) -> float:
+    return float(_stage_value(phases, name, "wall_s", stage))
+
+
+def _calls(phases: dict, name: str, stage: str | None = None) -> int:
+    return int(_stage_value(phases, name, "calls", stage))
 
 
 def _sum_lists(lists):
@@ -177,9 +169,9 @@ def agreement(folder, reference) -> dict:
     """``folder`` against ``reference`` (the same scene and mesh): the largest probe
     difference over the common output times relative to the largest |value| of the
     reference, and the relative difference of peak |u|."""
-    a, b = _probes(Path(folder)), _probes(Path(reference))
+    a, b = (read_table(Path(f) / "probes.csv") for f in (folder, reference))
     out = {"reference": str(reference)}
-    if a is not None and b is not None and a[0] == b[0] and len(a[1]) and len(b[1]):
+    if a[0] and a[0] == b[0] and len(a[1]) and len(b[1]):
         common, ia, ib = np.intersect1d(np.round(a[1][:, 0], 9), np.round(b[1][:, 0], 9),
                                         return_indices=True)
         if len(common):
