@@ -201,9 +201,12 @@ def load(scene_or_path: str | None = None, sets: typing.Sequence[str] = ()) -> C
     scenes = builtin_scenes()
     name = scene_or_path or DEFAULT_SCENE
     data = _scene_data(name, scenes)
+    overrides: dict = {}
     for assignment in sets:
-        data = merge(data, parse_set(assignment))
-    data = _apply_preset(data, name)
+        overrides = merge(overrides, parse_set(assignment))
+    # the preset (chosen in the scene or by --set scene.preset) goes over the scene, and
+    # --set over both: `--set scene.preset=full --set time.end_time_s=650` shortens it
+    data = merge(_apply_preset(merge(data, overrides), name), overrides)
     cfg = from_dict(Config, data)
     validate(cfg)
     return cfg
