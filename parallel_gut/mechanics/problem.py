@@ -303,4 +303,5 @@ class Mechanics:
         t["dofs"] = self.dofs()
         t["element"] = self.cfg.element
         t["linear_solver"] = "fieldsplit" if self._fieldsplit is not None else "other"
+        t["fresh_pc_retries"] = self.problem.fresh_pc_retries
         return t

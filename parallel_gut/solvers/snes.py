@@ -38,6 +38,7 @@ class SolveResult:
     newton_its: int
     krylov_its: int
     residual_norms: list = field(default_factory=list)
+    retried_fresh_pc: bool = False
 
     @property
     def krylov_its_per_newton(self) -> float:
@@ -87,6 +88,7 @@ class SNESProblem:
         snes.setFunction(self._residual, self.b)
         snes.setJacobian(self._jacobian, self.A, self.A if self.P is None else self.P)
         self._norms: list[float] = []
+        self.fresh_pc_retries = 0       # solves repeated with a fresh preconditioner (solve)
         snes.setMonitor(lambda s, it, norm: self._norms.append(float(norm)))
         if configure_pc is not None:
             configure_pc(snes.getKSP().getPC())
@@ -173,14 +175,42 @@ class SNESProblem:
         return norm
 
     def solve(self) -> SolveResult:
-        """Newton from the current state; on failure the state is restored."""
+        """Newton from the current state; on failure the state is restored.
+
+        A lagged preconditioner (``snes_lag_preconditioner`` > 1) can go stale within its
+        lag when contact switches on or a stiff spring engages, and the Krylov solve then
+        fails (DIVERGED_LINEAR_SOLVE) though Newton would converge: such a solve is
+        repeated once from the same start with the preconditioner rebuilt at every
+        iteration (``retried_fresh_pc``; the counts add both attempts)."""
         self._norms = []
         vec = compat.petsc_vec(self.state)
         vec.copy(self.x)
         start = self.x.copy()
-        self.snes.solve(None, self.x)
-        reason = self.snes.getConvergedReason()
-        result = SolveResult(reason > 0, reason, self.snes.getIterationNumber(),
-                             self.snes.getLinearSolveIterations(), list(self._norms))
+        result = self._newton()
+        lag_key = self.prefix + "snes_lag_preconditioner"
+        lag = PETSc.Options().getInt(lag_key, 1)
+        if result.reason == PETSc.SNES.ConvergedReason.DIVERGED_LINEAR_SOLVE and lag > 1:
+            start.copy(self.x)
+            self._copy_in(self.x)
+            PETSc.Options().setValue(lag_key, 1)
+            self.snes.setFromOptions()
+            try:
+                retry = self._newton()
+            finally:
+                PETSc.Options().setValue(lag_key, lag)
+                self.snes.setFromOptions()
+            result = SolveResult(retry.converged, retry.reason,
+                                 result.newton_its + retry.newton_its,
+                                 result.krylov_its + retry.krylov_its,
+                                 result.residual_norms + retry.residual_norms,
+                                 retried_fresh_pc=True)
+            self.fresh_pc_retries += 1
         self._copy_in(self.x if result.converged else start)
         return result
+
+    def _newton(self) -> SolveResult:
+        self._norms = []
+        self.snes.solve(None, self.x)
+        reason = self.snes.getConvergedReason()
+        return SolveResult(reason > 0, reason, self.snes.getIterationNumber(),
+                           self.snes.getLinearSolveIterations(), list(self._norms))
