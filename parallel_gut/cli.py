@@ -112,6 +112,9 @@ def _parser() -> argparse.ArgumentParser:
                                              "comparison page docs/results.md")
     results.add_argument("--out", default="docs/results.md", help="Markdown file to write")
     results.add_argument("--runs", default="results", help="where the scene runs live")
+    results.add_argument("--preset", default="coarse",
+                         help="resolution preset of the runs: coarse (default), medium, full "
+                              "(docs/accuracy.md)")
     return p
 
 
@@ -162,11 +165,15 @@ def _main(ours: list[str], comm) -> int:
     except SystemExit as exc:  # argparse printed its one-line usage error
         return EXIT_INPUT if exc.code else 0
 
-    from parallel_gut.config import ConfigError, builtin_scenes, load
+    from parallel_gut.config import ConfigError, builtin_scenes, load, preset_notes
     if args.command == "scenes":
         if comm.rank == 0:
             for name, path in sorted(builtin_scenes().items()):
                 print(f"{name:20s} {load(str(name)).scene.description}")
+            notes = preset_notes("mesentery")
+            print("\npresets of the coupled scenes (--set scene.preset=NAME; docs/accuracy.md):")
+            for preset, note in notes.items():
+                print(f"  {preset:8s} {note}")
         return 0
 
     from parallel_gut.mesh import GeometryError
@@ -184,7 +191,7 @@ def _main(ours: list[str], comm) -> int:
             from parallel_gut.failures import EXIT_NUMERICAL, NumericalFailure
             from parallel_gut.post.results import write as write_results
             try:
-                page = write_results(args.out, args.runs, comm)
+                page = write_results(args.out, args.runs, comm, preset=args.preset)
             except NumericalFailure as failure:   # one scene failed: exit 3 as `run` does
                 if comm.rank == 0:
                     print(f"failed: results: {failure} (step {failure.step}, t = "

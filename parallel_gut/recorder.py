@@ -103,6 +103,7 @@ class Recorder:
                 self.probes, mechanics)))
         self.columns = [f"{name}.{q}" for name in self.names for q in self._column_names()]
         self.history, self.series, self.times = [], [], []
+        self.coupled = []       # per output: after the first mechanics solve
         self.peaks = {"peak_displacement_cm": 0.0, "smallest_gap_cm": float("inf"),
                       "peak_contact_pressure_kPa": 0.0}
         self.violations = {}    # kind -> {first_time_s, worst, tolerance, outputs, message}
@@ -154,6 +155,7 @@ class Recorder:
         if self.mechanics is not None:
             self.history.append(self._diagnostics(t, report))
         self.zones.record()
+        self.coupled.append(self.mechanics is not None and self.mechanics.stats()["steps"] > 0)
 
     def _diagnostics(self, t: float, report) -> dict:
         mech, contact, peaks = self.mechanics, self.contact, self.peaks
@@ -243,6 +245,7 @@ class Recorder:
             results["peak_displacement_cm"] = self.peaks["peak_displacement_cm"]
             results["peak_volume_defect"] = max(
                 (h["volume_defect"] for h in self.history), default=0.0)
+            self._manometry(results["probes"])
         results["zones"] = self.zones.results(
             integrator.activation.times if ep is not None else None,
             ep.V if ep is not None else None)
@@ -254,6 +257,19 @@ class Recorder:
             results["max_penetration_over_h"] = max(
                 (h.get("max_penetration_over_h", 0.0) for h in self.history), default=0.0)
         return results
+
+    def _manometry(self, probes: list) -> None:
+        """Each probe's ``pressure_mean_kPa`` and ``pressure_range_kPa`` (max - min) of the
+        paper's pressure over the coupled outputs: the manometry's level and swing."""
+        column = sum(3 if name == "u" else 1 for name, _ in
+                     self._quantities[:[n for n, _ in self._quantities].index("pressure")])
+        rows = [v[:, column] for v, c in zip(self.series, self.coupled) if c]
+        if not rows:
+            return
+        p = np.array(rows)
+        for i, probe in enumerate(probes):
+            probe["pressure_mean_kPa"] = float(p[:, i].mean())
+            probe["pressure_range_kPa"] = float(p[:, i].max() - p[:, i].min())
 
     def _activation_delay(self, activation) -> float:
         """Time the first slow wave of the run needs from one delay point to the other."""

@@ -127,3 +127,35 @@ def test_stress_free_wall_has_the_papers_pressure_2mu_in_every_zone():
                 ("healthy", "pre_strangulation", "strangulation", "adhesion")]
     assert np.allclose(printed, expected, rtol=0, atol=1e-12)
     assert len(set(expected)) == 4      # the four zones really differ
+
+
+@pytest.mark.mpi
+def test_non_contractile_zone_develops_no_active_strain():
+    """ZoneMaterial.contractility scales the law's strains node by node: with the adhesion
+    zone's set to 0 and a uniform prescribed activation, gamma_l and gamma_c vanish on every
+    node whose cells are all tagged adhesion (the cell tags are built independently of the
+    nodal zone lookup) and equal the law on every node that touches no adhesion cell."""
+    from parallel_gut.mechanics.activation import ActivationState, activation_strains
+    cfg = config.load("adhesion", ["mechanics.material.adhesion.contractility=0.0"])
+    domain = build_domain(cfg.geometry, MPI.COMM_WORLD)
+    state = ActivationState(domain, cfg.mechanics)
+    pres = cfg.mechanics.prescribed
+    pres.amplitude, pres.ramp_time_s, pres.s_start_cm, pres.s_end_cm = 1.0, 1.0, 0.0, 1e9
+    state.set_prescribed(1.0)
+    state.apply(1.0)
+    law_l, law_c = activation_strains(np.array([1.0]), cfg.mechanics.activation)
+    assert law_l[0] < 0 and law_c[0] < 0
+    dofmap = state.P1.dofmap
+    tags = domain.cell_tags
+    band = tags.indices[tags.values == ZONE_ID["adhesion"]]
+    other = tags.indices[tags.values != ZONE_ID["adhesion"]]
+    band_nodes = np.unique(np.concatenate([dofmap.cell_dofs(c) for c in band])) \
+        if len(band) else np.zeros(0, int)
+    other_nodes = np.unique(np.concatenate([dofmap.cell_dofs(c) for c in other]))
+    free = np.setdiff1d(other_nodes, band_nodes)
+    inner = np.setdiff1d(band_nodes, other_nodes)
+    assert MPI.COMM_WORLD.allreduce(len(inner), op=MPI.SUM) > 0
+    assert np.all(state.gamma_l.x.array[inner] == 0.0)
+    assert np.all(state.gamma_c.x.array[inner] == 0.0)
+    assert np.allclose(state.gamma_l.x.array[free], law_l[0], rtol=1e-14)
+    assert np.allclose(state.gamma_c.x.array[free], law_c[0], rtol=1e-14)

@@ -59,9 +59,10 @@ def test_user_toml_overrides_base_scene(tmp_path):
 def test_scenes_listed_with_descriptions(cli):
     result = cli("scenes")
     assert result.returncode == 0
-    names = {line.split()[0] for line in result.stdout.splitlines() if line.strip()}
+    listing = result.stdout.split("\npresets")[0]        # the scenes, then the presets
+    names = {line.split()[0] for line in listing.splitlines() if line.strip()}
     assert names == set(config.builtin_scenes())
-    assert all(len(line.split()) > 2 for line in result.stdout.splitlines() if line.strip())
+    assert all(len(line.split()) > 2 for line in listing.splitlines() if line.strip())
 
 
 def test_petsc_options_are_split_from_ours():
@@ -142,3 +143,62 @@ def test_results_command_exits_3_when_a_scene_fails(tmp_path, monkeypatch, capsy
     assert status == EXIT_NUMERICAL == 3
     assert "failed: results: mechanics: no convergence" in err and "t = 171 s" in err
     assert not page.exists()
+
+
+@pytest.mark.parametrize("order", [0, 1])
+def test_set_overrides_the_preset_in_any_order(order):
+    """The chain is scene -> preset -> --set: a --set value wins over the preset's (it used
+    to be merged under it, so `--set scene.preset=full --set time.end_time_s=...` silently
+    ran the preset's 680 s), while the preset's other values still apply."""
+    sets = ["scene.preset=full", "time.end_time_s=650.0"]
+    cfg = config.load("mesentery", sets[::-1] if order else sets)
+    assert cfg.time.end_time_s == 650.0
+    assert cfg.warmup.duration_s == 640.0
+    assert cfg.geometry.tube.mesh_size_cm == 0.12
+    assert config.load("mesentery").time.end_time_s != 650.0
+
+
+def test_results_runs_the_scenes_at_the_chosen_preset_and_refuses_a_mix(tmp_path, monkeypatch,
+                                                                         capsys):
+    """`results --preset medium` runs every scene at the medium preset's mesh; a stored run
+    of another preset in the same --runs directory is one clear error (exit 2), not a page
+    that mixes resolutions; an unknown preset fails before anything runs."""
+    from parallel_gut import cli, simulation
+    ran = {}
+
+    def record(cfg, out, comm, restart=None):
+        ran[cfg.scene.name] = cfg.geometry.tube.mesh_size_cm
+        out.mkdir(parents=True)
+        (out / "summary.json").write_text(json.dumps({"config": {"scene": {
+            "preset": cfg.scene.preset}}}))
+        if len(ran) == 5:       # all five ran: stop before the page is drawn
+            raise SystemExit(0)
+    monkeypatch.setattr(simulation, "run_scene", record)
+    with pytest.raises(SystemExit):
+        cli.main(["results", "--runs", str(tmp_path / "runs"), "--preset", "medium",
+                  "--out", str(tmp_path / "page.md")])
+    assert set(ran.values()) == {0.2} and len(ran) == 5
+    status = cli.main(["results", "--runs", str(tmp_path / "runs"),
+                       "--out", str(tmp_path / "page.md")])
+    err = capsys.readouterr().err
+    assert status == 2 and "was run at preset 'medium', not 'coarse'" in err
+    status = cli.main(["results", "--runs", str(tmp_path / "other"), "--preset", "finest",
+                       "--out", str(tmp_path / "page.md")])
+    assert status == 2 and "no preset 'finest'" in capsys.readouterr().err
+    assert not (tmp_path / "other").exists() and not (tmp_path / "page.md").exists()
+
+
+def test_every_preset_states_its_error_and_cost_and_the_note_stays_out_of_the_config(capsys):
+    """`scenes` prints each coupled-scene preset's note (its measured error and cost); the
+    note is text for people: loading the preset ignores it (an unknown key would be an
+    error), and the scenes built on mesentery inherit the notes."""
+    from parallel_gut import cli
+    notes = config.preset_notes("mesentery")
+    assert set(notes) == {"coarse", "medium", "full"} and all("%" in n or "h" in n
+                                                             for n in notes.values())
+    assert config.preset_notes("adhesion") == notes
+    for preset in notes:
+        config.load("adhesion", [f"scene.preset={preset}"])
+    assert cli.main(["scenes"]) == 0
+    out = capsys.readouterr().out
+    assert all(f"{p:8s} {n}" in out for p, n in notes.items())

@@ -110,3 +110,29 @@ def test_severe_pre_strangulation_motion_reduced(hernias):
     moderate, severe = (hernias[s]["motion"] for s in ("hernia-moderate", "hernia-severe"))
     assert moderate > 0.05
     assert severe <= 0.7 * moderate, (severe, moderate)
+
+
+@pytest.mark.mpi(min_size=2)
+def test_hernia_one_and_two_ranks_agree():
+    """The severe hernia's mechanics (ring closure with both contact pairs and the abdominal
+    springs, then the prescribed contraction) on one rank and on two: the closed lumen's
+    contact pressures and the displacement at paper_1 agree to 1e-6 (the k-d pairing is
+    gathered, so the partition may change only round-off)."""
+    out = {}
+    for name, comm in (("serial", MPI.COMM_SELF), ("parallel", MPI.COMM_WORLD)):
+        cfg = config.load("hernia-severe", MECHANICS_ONLY)
+        sim = simulation.build(cfg, comm)
+        sim.mechanics.forms.ring.close(sim.mechanics)
+        sim.mechanics.set_prescribed_activation(1.0)
+        sim.mechanics.solve()
+        stats = sim.contact.stats()["pairs"]["lumen"]
+        s_probe = next(p.s_cm for p in cfg.output.probes if p.name == "paper_1")
+        points = probe_points_at_s(sim.domain, cfg, np.array([s_probe]))
+        probes = PointProbes(sim.domain.mesh, points, ["p"])
+        sim.mechanics.update_outputs()
+        out[name] = (stats["max_pressure_kPa"], stats["active_points"],
+                     probes.evaluate(sim.mechanics.displacement_out)[0])
+    (p1, n1, u1), (p2, n2, u2) = out["serial"], out["parallel"]
+    assert n1 == n2 and n1 > 10
+    assert p2 == pytest.approx(p1, rel=1e-6)
+    assert np.allclose(u1, u2, rtol=1e-6, atol=1e-8)

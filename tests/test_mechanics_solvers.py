@@ -314,3 +314,43 @@ def test_self_contact_fast_default_and_legacy_preset_agree():
     assert np.max(np.abs(u_fast - u_leg)) < 1e-6 * umax_leg, np.max(np.abs(u_fast - u_leg))
     assert np.max(np.abs(f_fast - f_leg)) < 1e-5 * np.linalg.norm(f_leg[0])
     assert abs(gap_fast - gap_leg) < 1e-6
+
+
+def _nonlinear_diffusion(prefix, lag):
+    """-div((1 + 20 u^2) grad u) = 20 on the unit square, u = 0 on the boundary: Newton's
+    Jacobian changes much between iterations. GMRES limited to 2 iterations at rtol 1e-10
+    meets its tolerance only with the current Jacobian's LU."""
+    from dolfinx import fem, mesh as dmesh
+    from petsc4py import PETSc
+    from parallel_gut import compat
+    from parallel_gut.solvers.snes import SNESProblem
+    msh = dmesh.create_unit_square(MPI.COMM_WORLD, 12, 12)
+    V = compat.function_space(msh, "Lagrange", 1)
+    u, v = fem.Function(V), ufl.TestFunction(V)
+    residual = ((1 + 20 * u ** 2) * ufl.inner(ufl.grad(u), ufl.grad(v)) - 20.0 * v) * ufl.dx
+    facets = dmesh.locate_entities_boundary(msh, 1, lambda x: np.full(x.shape[1], True))
+    bc0 = fem.dirichletbc(PETSc.ScalarType(0.0), fem.locate_dofs_topological(V, 1, facets), V)
+    return u, SNESProblem(residual, u, [bc0], prefix=prefix, defaults={
+        "snes_linesearch_type": "basic", "snes_lag_preconditioner": lag,
+        "snes_lag_preconditioner_persists": 1, "ksp_type": "gmres", "ksp_max_it": 2,
+        "ksp_rtol": 1e-10, "pc_type": "lu"})
+
+
+@pytest.mark.mpi
+def test_a_stale_lagged_preconditioner_is_rebuilt_and_newton_still_converges():
+    """With the LU lagged by 4 the Krylov solve fails at the second Newton iteration
+    (DIVERGED_LINEAR_SOLVE); SNESProblem repeats the solve with the preconditioner rebuilt
+    at every iteration, converges to the solution of an unlagged Newton (1e-10), and puts
+    the lag back for the next solves."""
+    from petsc4py import PETSc
+    reference, exact = _nonlinear_diffusion("lagref_", 1)
+    assert exact.solve().converged
+    u, problem = _nonlinear_diffusion("lagged_", 4)
+    result = problem.solve()
+    assert result.converged and result.retried_fresh_pc
+    assert problem.fresh_pc_retries == 1
+    err = MPI.COMM_WORLD.allreduce(float(np.max(np.abs(u.x.array - reference.x.array))),
+                                   op=MPI.MAX)
+    assert err < 1e-10 * MPI.COMM_WORLD.allreduce(float(np.max(np.abs(reference.x.array))),
+                                                  op=MPI.MAX)
+    assert PETSc.Options().getInt("lagged_snes_lag_preconditioner") == 4

@@ -6,7 +6,8 @@ problem gives a :class:`ConfigError` whose message names the offending key; the 
 turns that into one error line and exit status 2.
 """
 from parallel_gut.config.loading import (builtin_scenes, check_memory, estimate_cells,
-                                         from_dict, load, merge, parse_set, to_dict, validate)
+                                         from_dict, load, merge, parse_set, preset_notes,
+                                         to_dict, validate)
 from parallel_gut.config.schema import (
     DEFAULT_SCENE, PHYSICS, ZONE_KINDS, ActivationConfig, CheckpointConfig, Config,
     ConfigError, ContactConfig, CouplingConfig, EPConfig, GeometryConfig, HertzConfig,
@@ -21,4 +22,4 @@ __all__ = [
     "OutputConfig", "PrescribedActivation", "Probe", "RobinConfig", "SceneInfo",
     "SlabGeometry", "StimulusConfig", "TimeConfig", "TubeGeometry", "WarmupConfig", "Zone",
     "ZoneMaterial", "builtin_scenes", "check_memory", "estimate_cells", "from_dict", "load",
-    "merge", "parse_set", "to_dict", "validate"]
+    "merge", "parse_set", "preset_notes", "to_dict", "validate"]

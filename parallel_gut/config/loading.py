@@ -221,7 +221,16 @@ def _apply_preset(data: dict, name: str) -> dict:
     if not isinstance(presets, dict) or chosen not in presets:
         known = ", ".join(sorted(presets)) if isinstance(presets, dict) and presets else "none"
         raise ConfigError(f"scene.preset: {name} has no preset {chosen!r} (known: {known})")
-    return merge(data, presets[chosen])
+    return merge(data, {k: v for k, v in presets[chosen].items() if k != "note"})
+
+
+def preset_notes(name: str) -> dict[str, str]:
+    """{preset: its ``note``} of a scene (the presets' measured error and cost, stated in the
+    scene file next to their settings; "" where a preset has none)."""
+    presets = _scene_data(name, builtin_scenes()).get("presets", {})
+    if not isinstance(presets, dict):
+        return {}
+    return {k: str(v.get("note", "")) if isinstance(v, dict) else "" for k, v in presets.items()}
 
 
 #: Limits of a run that keep it within a machine (far beyond what any scene needs).

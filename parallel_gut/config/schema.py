@@ -198,6 +198,11 @@ class ZoneMaterial:
                          max=1e6)
     k2_d: float = _f(0.31, "submucosal collagen d1, d2: exponent k2^d (printed 'k2^c' in the "
                      "table's last row, a typo) [-]", min=0.0, min_open=True, max=100.0)
+    contractility: float = _f(1.0, "share of the active strains gamma_l, gamma_c that this "
+                              "zone's muscle develops [-]; 1: as the healthy wall (the "
+                              "paper's tables give none). The adhesion scene sets the scar "
+                              "band's (docs/model.md, 'Zones and the adhesion')", min=0.0,
+                              max=1.0)
 
 
 def _zone(mu, k1_l, k2_l, k1_c, k2_c, k1_d, k2_d) -> ZoneMaterial:
@@ -261,10 +266,11 @@ class RobinConfig:
 @dataclass
 class ActivationConfig:
     """Active strain F_a = I + gamma_l l(x)l + gamma_c c(x)c + gamma_n n(x)n (docs/model.md)."""
-    beta_l: float = _f(0.1, "longitudinal coupling: gamma_l = -beta_l <u_s - u_th>_+ [-] "
-                       "(choice, to be calibrated)", min=0.0, max=100.0)
-    beta_c: float = _f(0.25, "circumferential coupling: gamma_c = -beta_c <u_s - u_th>_+ [-] "
-                       "(choice, to be calibrated)", min=0.0, max=100.0)
+    beta_l: float = _f(0.3, "longitudinal coupling: gamma_l = -beta_l <u_s - u_th>_+ [-] "
+                       "(a choice, calibrated on the mesentery scene: docs/model.md)",
+                       min=0.0, max=100.0)
+    beta_c: float = _f(0.3, "circumferential coupling: gamma_c = -beta_c <u_s - u_th>_+ [-] "
+                       "(a choice, calibrated with beta_l)", min=0.0, max=100.0)
     threshold: float = _f(0.1, "SMC potential u_th below which the muscle is relaxed [-]",
                           min=-1.0, max=2.0)
     max_shortening: float = _f(0.5, "cap on -gamma_j, keeps F_a invertible [-]", min=0.0,

@@ -7,7 +7,8 @@ from the EP or prescribed) gives the active strains at the nodes,
     gamma_j = max(-beta_j <u_s - u_th>_+, -max_shortening),   j = l, c,
 
 and :mod:`parallel_gut.mechanics.forms` completes them with gamma_n (isochoric, det F_a = 1,
-by default). Optionally they are lagged, tau dgamma/dt = gamma* - gamma (backward Euler over
+by default). Each node develops the share ``contractility`` of its zone's material
+(1 in healthy tissue; the adhesion scene's scar band less). Optionally they are lagged, tau dgamma/dt = gamma* - gamma (backward Euler over
 the step).
 
 The state: a step of the mechanics moves from the *accepted* strains and lumen pressure (the
@@ -22,6 +23,7 @@ from dolfinx import fem
 from parallel_gut import compat
 from parallel_gut.config import MechanicsConfig, PrescribedActivation
 from parallel_gut.io import checkpoint
+from parallel_gut.mesh.tags import ZONE_ID
 
 
 def activation_strains(smc_potential: np.ndarray, cfg) -> tuple[np.ndarray, np.ndarray]:
@@ -45,6 +47,19 @@ def prescribed_smc_potential(target: fem.Function, s_nodes: np.ndarray,
     target.x.array[:] = p.amplitude * min(t / p.ramp_time_s, 1.0) * window
 
 
+def zone_contractility(domain, table, s_nodes: np.ndarray) -> np.ndarray:
+    """Each node's share of the active strains: the ``contractility`` of its zone (by the arc
+    length ``s_nodes``, :meth:`parallel_gut.mesh.domain.Domain.zone_of_s`) in the
+    MaterialTable ``table``; ones where no zone departs from 1 (no zone lookup then)."""
+    by_zone = {ZONE_ID[name]: getattr(table, name).contractility for name in ZONE_ID}
+    if all(c == 1.0 for c in by_zone.values()):
+        return np.ones(len(s_nodes))
+    lookup = np.ones(max(by_zone) + 1)
+    for zone, c in by_zone.items():
+        lookup[zone] = c
+    return lookup[domain.zone_of_s(s_nodes)]
+
+
 class ActivationState:
     """Nodal active strains (P1 Functions ``gamma_l``, ``gamma_c``) and the lumen pressure
     (Constant ``lumen_pressure`` [kPa]) that the forms see, with the accepted values and the
@@ -64,14 +79,21 @@ class ActivationState:
         self._p0_target = cfg.lumen_pressure_kPa
         #: arc length of every P1 node (the prescribed activation's coordinate)
         self.s_nodes = domain.centreline.locate(self.P1.tabulate_dof_coordinates())["s"]
+        #: share of the law's strains each P1 node's zone develops (ZoneMaterial.contractility)
+        self.contractility = zone_contractility(domain, cfg.material, self.s_nodes)
 
     # Targets of the next step
     def set_from_potential(self, smc_potential: fem.Function, dt: float | None = None) -> None:
         """Target strains from the SMC potential (a scalar P1 Function on the same mesh;
         interpolated). ``dt`` [s]: step for the optional lag."""
         self.smc_potential.interpolate(smc_potential)
-        self.set_strains(*activation_strains(self.smc_potential.x.array, self.cfg.activation),
-                         dt=dt)
+        self.set_strains(*self._law(), dt=dt)
+
+    def _law(self) -> tuple[np.ndarray, np.ndarray]:
+        """The law's nodal strains from ``self.smc_potential``, scaled by the zones'
+        contractility."""
+        gamma_l, gamma_c = activation_strains(self.smc_potential.x.array, self.cfg.activation)
+        return self.contractility * gamma_l, self.contractility * gamma_c
 
     def set_strains(self, gamma_l: np.ndarray, gamma_c: np.ndarray,
                     dt: float | None = None) -> None:
@@ -87,7 +109,7 @@ class ActivationState:
     def set_prescribed(self, t: float) -> None:
         """Target strains from the configured prescribed u_s(s, t)."""
         prescribed_smc_potential(self.smc_potential, self.s_nodes, self.cfg.prescribed, t)
-        self.set_strains(*activation_strains(self.smc_potential.x.array, self.cfg.activation))
+        self.set_strains(*self._law())
 
     def set_lumen_pressure(self, pressure_kPa: float) -> None:
         self._p0_target = float(pressure_kPa)

@@ -8,6 +8,9 @@ adhesion) the recorder hands each output to :class:`ZoneResults`, which keeps
   solve) at which some contact point of the zone carries contact pressure (p > 0);
 * ``mean_contact_pressure_kPa`` / ``max_contact_pressure_kPa``: the mean and the largest
   pressure over the zone's pressed contact points (p > 0) of those outputs;
+* ``contact_pressure_variation``: how constant the zone's contact pressure is: the standard
+  deviation over the outputs with contact of the zone's mean contact pressure, divided by
+  its mean (0: constant; the hernia's closed lumen and the adhesion band, paper Sec. 4.4, 4.5);
 * ``first_activation_s``: the earliest upward threshold crossing of u_s in the zone (the
   coupled window's, as the probes' ``first_activation_s``).
 
@@ -65,6 +68,7 @@ class ZoneResults:
         self.pressure_sum = np.zeros(n)
         self.pressure_count = np.zeros(n, dtype=np.int64)
         self.pressure_max = np.zeros(n)
+        self.pressure_series = []    # per coupled output: each zone's mean contact pressure
         self._node_zone = None
         self._point_zone = {}
         if mechanics is not None:
@@ -101,6 +105,8 @@ class ZoneResults:
         self.comm.Allreduce(counts, g_counts, op=MPI.SUM)
         self.comm.Allreduce(peaks, g_peaks, op=MPI.MAX)
         self.contact_outputs += g_counts > 0
+        self.pressure_series.append(np.where(g_counts > 0, g_sums / np.maximum(g_counts, 1),
+                                             np.nan))
         self.pressure_sum += g_sums
         self.pressure_count += g_counts
         self.pressure_max = np.maximum(self.pressure_max, g_peaks)
@@ -109,6 +115,15 @@ class ZoneResults:
         for i, contact in enumerate(self.contacts):
             for s in range(contact.n_surfaces):
                 yield (i, s), contact.surface_data(s)
+
+    def _variation(self, zone: int):
+        """std / mean over the outputs with contact of the zone's mean contact pressure
+        (None: fewer than two such outputs)."""
+        series = np.array([p[zone] for p in self.pressure_series])
+        series = series[np.isfinite(series)]
+        if len(series) < 2 or series.mean() <= 0.0:
+            return None
+        return float(series.std() / series.mean())
 
     def results(self, activation_times=None, ep_space=None) -> dict:
         """``{zone name: {...}}`` for the zones present; ``activation_times`` the EP's owned
@@ -131,10 +146,11 @@ class ZoneResults:
                     if self.coupled_outputs else None,
                     mean_contact_pressure_kPa=float(self.pressure_sum[z] / self.pressure_count[z])
                     if self.pressure_count[z] else 0.0,
-                    max_contact_pressure_kPa=float(self.pressure_max[z]))
+                    max_contact_pressure_kPa=float(self.pressure_max[z]),
+                    contact_pressure_variation=self._variation(z))
             else:
                 entry.update(contact_fraction=None, mean_contact_pressure_kPa=None,
-                             max_contact_pressure_kPa=None)
+                             max_contact_pressure_kPa=None, contact_pressure_variation=None)
             entry["first_activation_s"] = float(first[z]) if np.isfinite(first[z]) else None
             out[ZONE_NAMES[z]] = entry
         return out
