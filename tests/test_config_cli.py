@@ -162,7 +162,8 @@ def test_results_runs_the_scenes_at_the_chosen_preset_and_refuses_a_mix(tmp_path
                                                                          capsys):
     """`results --preset medium` runs every scene at the medium preset's mesh; a stored run
     of another preset in the same --runs directory is one clear error (exit 2), not a page
-    that mixes resolutions; an unknown preset fails before anything runs."""
+    that mixes resolutions; an interrupted stored run is run again, complete ones are kept;
+    an unknown preset fails before anything runs."""
     from parallel_gut import cli, simulation
     ran = {}
 
@@ -182,6 +183,18 @@ def test_results_runs_the_scenes_at_the_chosen_preset_and_refuses_a_mix(tmp_path
                        "--out", str(tmp_path / "page.md")])
     err = capsys.readouterr().err
     assert status == 2 and "was run at preset 'medium', not 'coarse'" in err
+    # an interrupted run of the right preset is not complete: it is run again
+    interrupted = tmp_path / "runs" / "adhesion" / "summary.json"
+    interrupted.write_text(json.dumps({"interrupted": True,
+                                       "config": {"scene": {"preset": "medium"}}}))
+
+    def stop(cfg, out, comm, restart=None):
+        raise SystemExit(cfg.scene.name)
+    monkeypatch.setattr(simulation, "run_scene", stop)
+    with pytest.raises(SystemExit) as rerun:
+        cli.main(["results", "--runs", str(tmp_path / "runs"), "--preset", "medium",
+                  "--out", str(tmp_path / "page.md")])
+    assert rerun.value.code == "adhesion"       # the other four are complete: kept
     status = cli.main(["results", "--runs", str(tmp_path / "other"), "--preset", "finest",
                        "--out", str(tmp_path / "page.md")])
     assert status == 2 and "no preset 'finest'" in capsys.readouterr().err

@@ -3,11 +3,13 @@ the paper's five scenes side by side, with the paper's qualitative findings next
 this model gives.
 
 Runs each scene (at the preset: coarse by default, medium or full) into ``RUNS/<scene>``
-unless a complete run of that preset is already there, then writes the Markdown page with the comparison table, the findings and
+unless a complete run of that preset is already there (an interrupted or failed one is run
+again), then writes the Markdown page with the comparison table, the findings and
 the figures of :mod:`parallel_gut.report`.
 """
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -67,10 +69,12 @@ def _fmt_delay(v):
     return "no wave reached s_b in the window" if v is None or not np.isfinite(v) else f"{v:.3g}"
 
 
-def _run_preset(summary_file: Path) -> str:
-    """The preset a stored run was made with ("" for none = coarse)."""
-    cfg = report.read_run(summary_file.parent)["summary"].get("config", {})
-    return cfg.get("scene", {}).get("preset", "") or ""
+def _stored(summary_file: Path) -> tuple[str, bool]:
+    """(the preset a stored run was made with, "" = coarse; whether it is complete: not
+    interrupted by a signal, not stopped by a numerical failure)."""
+    summary = json.loads(summary_file.read_text())
+    preset = summary.get("config", {}).get("scene", {}).get("preset", "") or ""
+    return preset, not (summary.get("interrupted") or summary.get("failed"))
 
 
 def write(out_file: str | Path, runs_dir: str | Path, comm=MPI.COMM_WORLD,
@@ -84,13 +88,16 @@ def write(out_file: str | Path, runs_dir: str | Path, comm=MPI.COMM_WORLD,
     cfgs = {name: config.load(name, sets) for name in SCENES}   # bad preset: fails first
     for name in SCENES:
         summary = runs_dir / name / "summary.json"
-        if summary.exists():
-            stored = comm.bcast(_run_preset(summary) if comm.rank == 0 else None, root=0)
-            if stored not in (preset, "coarse" if not preset else preset):
-                raise config.ConfigError(
-                    f"results: {summary.parent} was run at preset {stored or 'coarse'!r}, "
-                    f"not {preset or 'coarse'!r}; choose another --runs directory")
-        else:
+        stored, complete = comm.bcast(_stored(summary) if comm.rank == 0 and summary.exists()
+                                      else None, root=0) or (None, False)
+        if stored is not None and stored not in (preset, "coarse" if not preset else preset):
+            raise config.ConfigError(
+                f"results: {summary.parent} was run at preset {stored or 'coarse'!r}, "
+                f"not {preset or 'coarse'!r}; choose another --runs directory")
+        if not complete:        # missing, interrupted or failed: run it (again) from the start
+            if stored is not None and comm.rank == 0:
+                print(f"results: {summary.parent} holds an incomplete run; running it again",
+                      flush=True)
             simulation.run_scene(cfgs[name], runs_dir / name, comm)
     if comm.rank != 0:
         return Path(out_file)
