@@ -118,6 +118,7 @@ ZONE_KEYS = [("peak_displacement_cm", "peak \\|u\\| [cm]"),
              ("contact_fraction", "outputs with contact"),
              ("mean_contact_pressure_kPa", "mean contact pressure [kPa]"),
              ("max_contact_pressure_kPa", "max contact pressure [kPa]"),
+             ("contact_pressure_variation", "contact pressure std/mean"),
              ("first_activation_s", "first activation [s]")]
 
 
@@ -129,7 +130,8 @@ def zone_table(zones: dict) -> list[str]:
              "|---" * (1 + len(ZONE_KEYS)) + "|"]
     for name, z in zones.items():
         cells = ["–" if z.get(k) is None else
-                 (f"{100 * z[k]:.0f} %" if k == "contact_fraction" else f"{z[k]:.4g}")
+                 (f"{100 * z[k]:.0f} %" if k == "contact_fraction" else
+                  f"{100 * z[k]:.2g} %" if k == "contact_pressure_variation" else f"{z[k]:.4g}")
                  for k, _ in ZONE_KEYS]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return lines + [""]

@@ -54,6 +54,11 @@ def _contact_outputs(run: dict) -> int:
     return sum(1 for h in history if h.get("active_contact_points", 0) > 0)
 
 
+def _outputs(run: dict) -> int:
+    """The outputs of a run with a mechanics record (the window's start included)."""
+    return len(run["summary"]["results"].get("mechanics", {}).get("history", []))
+
+
 def _first(run: dict, probe: str) -> float:
     for p in run["summary"]["results"]["probes"]:
         if p["name"] == probe:
@@ -191,7 +196,7 @@ def _findings(runs: dict) -> list[str]:
         "curves of the figures page |",
         "| the facing walls come into contact and separate again; contact raises the pressure "
         f"| contact (gap below d_tol = {cfg['contact']['d_tol_cm']} cm) in "
-        f"{_contact_outputs(runs['mesentery'])} of {len(runs['mesentery']['data'])} outputs of the "
+        f"{_contact_outputs(runs['mesentery'])} of {_outputs(runs['mesentery'])} outputs of the "
         f"healthy tube, smallest gap {_fmt(res['mesentery'].get('smallest_gap_cm'))} cm, peak "
         f"contact pressure {_fmt(res['mesentery'].get('peak_contact_pressure_kPa'))} kPa |",
         "| moderate hernia: the wave propagates almost physiologically | wave delay "
@@ -238,7 +243,8 @@ def _findings(runs: dict) -> list[str]:
         "the geometry (an Ω-shaped tube of our own "
         "dimensions, docs/model.md), the activation law and its calibration (the paper's is "
         "in an earlier article we could not read), the diffusive layer coupling, and the "
-        "coarse default mesh and short window; the paper's manometry figures are compared "
+        "mesh (its errors: docs/accuracy.md) and the 35 s window, which does not reach the "
+        "paper's t = 668-671 s; the paper's manometry figures are compared "
         "with the spatiotemporal maps of the figures page only by eye. The paper's 'geometric "
         "pressure' at the corners appears here as the pressure concentrations at the bend.",
     ]
