@@ -316,16 +316,14 @@ def test_self_contact_fast_default_and_legacy_preset_agree():
     assert abs(gap_fast - gap_leg) < 1e-6
 
 
-def _nonlinear_diffusion(prefix, lag):
-    """-div((1 + 20 u^2) grad u) = 20 on the unit square, u = 0 on the boundary: Newton's
-    Jacobian changes much between iterations. GMRES limited to 2 iterations at rtol 1e-10
-    meets its tolerance only with the current Jacobian's LU."""
+def _nonlinear_diffusion(V, prefix, lag):
+    """-div((1 + 20 u^2) grad u) = 20 on the unit square (P1 space ``V``), u = 0 on the
+    boundary: Newton's Jacobian changes much between iterations. GMRES limited to 2
+    iterations at rtol 1e-10 meets its tolerance only with the current Jacobian's LU."""
     from dolfinx import fem, mesh as dmesh
     from petsc4py import PETSc
-    from parallel_gut import compat
     from parallel_gut.solvers.snes import SNESProblem
-    msh = dmesh.create_unit_square(MPI.COMM_WORLD, 12, 12)
-    V = compat.function_space(msh, "Lagrange", 1)
+    msh = V.mesh
     u, v = fem.Function(V), ufl.TestFunction(V)
     residual = ((1 + 20 * u ** 2) * ufl.inner(ufl.grad(u), ufl.grad(v)) - 20.0 * v) * ufl.dx
     facets = dmesh.locate_entities_boundary(msh, 1, lambda x: np.full(x.shape[1], True))
@@ -342,10 +340,14 @@ def test_a_stale_lagged_preconditioner_is_rebuilt_and_newton_still_converges():
     (DIVERGED_LINEAR_SOLVE); SNESProblem repeats the solve with the preconditioner rebuilt
     at every iteration, converges to the solution of an unlagged Newton (1e-10), and puts
     the lag back for the next solves."""
+    from dolfinx import mesh as dmesh
     from petsc4py import PETSc
-    reference, exact = _nonlinear_diffusion("lagref_", 1)
+    from parallel_gut import compat
+    # one mesh for both (two meshes may be partitioned differently on 2 ranks)
+    V = compat.function_space(dmesh.create_unit_square(MPI.COMM_WORLD, 12, 12), "Lagrange", 1)
+    reference, exact = _nonlinear_diffusion(V, "lagref_", 1)
     assert exact.solve().converged
-    u, problem = _nonlinear_diffusion("lagged_", 4)
+    u, problem = _nonlinear_diffusion(V, "lagged_", 4)
     result = problem.solve()
     assert result.converged and result.retried_fresh_pc
     assert problem.fresh_pc_retries == 1
