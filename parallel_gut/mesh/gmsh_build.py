@@ -29,3 +29,26 @@ def build_on_rank0(comm, name: str, build, what: str, gdim: int = 3):
     mesh, cell_tags, facet_tags = compat.model_to_mesh(gmsh.model, comm, 0, gdim=gdim)
     gmsh.finalize()
     return mesh, cell_tags, facet_tags
+
+
+def add_surface_groups(groups: dict, names: dict) -> None:
+    """One physical group per facet tag of ``groups`` {tag: [surfaces]} (rank 0, inside a
+    builder); a tag with no surface is a :class:`GeometryError` naming it (``names``)."""
+    import gmsh
+    for tag, surfs in groups.items():
+        if not surfs:
+            raise GeometryError(f"no surface classified as {names[tag]}")
+        gmsh.model.addPhysicalGroup(2, surfs, tag)
+
+
+def generate_tets(size_max_cm: float) -> None:
+    """Tetrahedra of at most ``size_max_cm``, sized by the background field (if any) rather
+    than by points, boundaries or curvature; Delaunay 3-D, then optimised."""
+    import gmsh
+    gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
+    gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
+    gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
+    gmsh.option.setNumber("Mesh.MeshSizeMax", size_max_cm)
+    gmsh.option.setNumber("Mesh.Algorithm3D", 1)
+    gmsh.model.mesh.generate(3)
+    gmsh.model.mesh.optimize("")

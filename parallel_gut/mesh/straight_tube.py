@@ -24,7 +24,7 @@ from parallel_gut import compat
 from parallel_gut.config import GeometryConfig
 from parallel_gut.mesh import centreline as cl
 from parallel_gut.mesh.domain import Domain, GeometryError
-from parallel_gut.mesh.gmsh_build import build_on_rank0
+from parallel_gut.mesh.gmsh_build import add_surface_groups, build_on_rank0, generate_tets
 from parallel_gut.mesh.tags import END_DISTAL, END_PROXIMAL, FACET_NAMES, LUMEN, OUTER, ZONE_ID
 
 #: the tags a straight tube carries (no contact surfaces)
@@ -87,18 +87,8 @@ def _gmsh_model(r_out: float, r_in: float, length: float, size: float) -> None:
             groups[LUMEN].append(surf)
         else:
             groups[OUTER].append(surf)
-    for tag, surfs in groups.items():
-        if not surfs:
-            raise GeometryError(f"no surface classified as {FACET_NAMES[tag]}")
-        gmsh.model.addPhysicalGroup(2, surfs, tag)
-    # The U-tube's meshing options (mesh/u_tube.py), with a uniform target size.
-    gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
-    gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
-    gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
-    gmsh.option.setNumber("Mesh.MeshSizeMax", size)
-    gmsh.option.setNumber("Mesh.Algorithm3D", 1)
-    gmsh.model.mesh.generate(3)
-    gmsh.model.mesh.optimize("")
+    add_surface_groups(groups, FACET_NAMES)
+    generate_tets(size)     # the U-tube's meshing options, with a uniform target size
 
 
 # Kuhn's split of the unit brick into six tetrahedra around its diagonal (0,0,0)-(1,1,1): the

@@ -14,8 +14,8 @@ import numpy as np
 
 from parallel_gut.config import GeometryConfig
 from parallel_gut.mesh import centreline as cl
-from parallel_gut.mesh.domain import GeometryError, zone_intervals
-from parallel_gut.mesh.gmsh_build import build_on_rank0
+from parallel_gut.mesh.domain import zone_intervals
+from parallel_gut.mesh.gmsh_build import add_surface_groups, build_on_rank0, generate_tets
 from parallel_gut.mesh.tags import (CONTACT_1, CONTACT_2, END_DISTAL, END_PROXIMAL, FACET_NAMES,
                                     LUMEN, OUTER, ZONE_ID)
 
@@ -139,10 +139,7 @@ def _tag_boundary(line, volumes, r_out, r_in, half_angle) -> dict:
                 groups[CONTACT_2].append(surf)
             else:
                 groups[OUTER].append(surf)
-    for tag, surfs in groups.items():
-        if not surfs:
-            raise GeometryError(f"no surface classified as {FACET_NAMES[tag]}")
-        gmsh.model.addPhysicalGroup(2, surfs, tag)
+    add_surface_groups(groups, FACET_NAMES)
     return groups
 
 
@@ -160,10 +157,4 @@ def _generate(cfg, groups) -> None:
     field.setNumber(thr, "DistMin", 0.5 * t.wall_thickness_cm)
     field.setNumber(thr, "DistMax", 2.0 * t.outer_radius_cm)
     field.setAsBackgroundMesh(thr)
-    gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
-    gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
-    gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
-    gmsh.option.setNumber("Mesh.MeshSizeMax", t.mesh_size_cm)
-    gmsh.option.setNumber("Mesh.Algorithm3D", 1)
-    gmsh.model.mesh.generate(3)
-    gmsh.model.mesh.optimize("")
+    generate_tets(t.mesh_size_cm)
