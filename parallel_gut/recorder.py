@@ -261,8 +261,7 @@ class Recorder:
     def _manometry(self, probes: list) -> None:
         """Each probe's ``pressure_mean_kPa`` and ``pressure_range_kPa`` (max - min) of the
         paper's pressure over the coupled outputs: the manometry's level and swing."""
-        column = sum(3 if name == "u" else 1 for name, _ in
-                     self._quantities[:[n for n, _ in self._quantities].index("pressure")])
+        column = list(self._column_names()).index("pressure")
         rows = [v[:, column] for v, c in zip(self.series, self.coupled) if c]
         if not rows:
             return

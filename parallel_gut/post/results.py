@@ -59,11 +59,16 @@ def _outputs(run: dict) -> int:
     return len(run["summary"]["results"].get("mechanics", {}).get("history", []))
 
 
-def _first(run: dict, probe: str) -> float:
+def _probe_result(run: dict, probe: str, key: str) -> float:
+    """``results.probes[<probe>].<key>`` of a run, NaN if absent or None."""
     for p in run["summary"]["results"]["probes"]:
         if p["name"] == probe:
-            return p.get("first_activation_s") if p.get("first_activation_s") is not None else float("nan")
+            return p[key] if p.get(key) is not None else float("nan")
     return float("nan")
+
+
+def _first(run: dict, probe: str) -> float:
+    return _probe_result(run, probe, "first_activation_s")
 
 
 def _fmt(v, unit="", digits=3):
@@ -95,7 +100,7 @@ def write(out_file: str | Path, runs_dir: str | Path, comm=MPI.COMM_WORLD,
         summary = runs_dir / name / "summary.json"
         stored, complete = comm.bcast(_stored(summary) if comm.rank == 0 and summary.exists()
                                       else None, root=0) or (None, False)
-        if stored is not None and stored not in (preset, "coarse" if not preset else preset):
+        if stored is not None and (stored if stored != "coarse" else "") != preset:
             raise config.ConfigError(
                 f"results: {summary.parent} was run at preset {stored or 'coarse'!r}, "
                 f"not {preset or 'coarse'!r}; choose another --runs directory")
@@ -160,17 +165,13 @@ def _zone(run: dict, zone: str, key: str):
     return float("nan") if v is None else v
 
 
-def _swing(run: dict, probe: str) -> float:
-    """max - min of the paper's pressure at a probe over the coupled outputs [kPa]."""
-    for p in run["summary"]["results"]["probes"]:
-        if p["name"] == probe and p.get("pressure_range_kPa") is not None:
-            return p["pressure_range_kPa"]
-    return float("nan")
-
-
 def _swings(runs: dict, probes) -> str:
-    return "; ".join(f"{p}: {_fmt(_swing(runs['adhesion'], p))} kPa with the adhesion, "
-                     f"{_fmt(_swing(runs['mesentery'], p))} kPa healthy" for p in probes)
+    """The manometry's swing (max - min over the coupled outputs) at ``probes``, adhesion
+    against healthy."""
+    def swing(run, p):
+        return _fmt(_probe_result(run, p, "pressure_range_kPa"))
+    return "; ".join(f"{p}: {swing(runs['adhesion'], p)} kPa with the adhesion, "
+                     f"{swing(runs['mesentery'], p)} kPa healthy" for p in probes)
 
 
 def _findings(runs: dict) -> list[str]:

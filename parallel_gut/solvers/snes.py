@@ -182,7 +182,6 @@ class SNESProblem:
         fails (DIVERGED_LINEAR_SOLVE) though Newton would converge: such a solve is
         repeated once from the same start with the preconditioner rebuilt at every
         iteration (``retried_fresh_pc``; the counts add both attempts)."""
-        self._norms = []
         vec = compat.petsc_vec(self.state)
         vec.copy(self.x)
         start = self.x.copy()
