@@ -16,7 +16,9 @@ from parallel_gut import config
 from parallel_gut.mechanics import Mechanics, MechanicsDivergence, prescribed_smc_potential
 from parallel_gut.mechanics import boundary_conditions as bc
 from parallel_gut.mechanics import fibres
+from parallel_gut.io.probes import PointProbes
 from parallel_gut.mechanics.material import Material
+from parallel_gut.mechanics.pressure import paper_pressure_at
 from parallel_gut.mesh import OUTER, build as build_domain
 from parallel_gut.solvers import options as options_
 
@@ -144,7 +146,7 @@ def test_pure_active_shortening_is_stress_free():
     """Zero load, uniform activation: F = F_a exactly (isochoric), p = 0, all four fibre
     families with the paper's healthy parameters at zero elastic stretch."""
     domain = cube(2)
-    cfg = mechanics_config()
+    cfg = mechanics_config(**{"activation.isochoric": True})
     mech = Mechanics(domain, cfg, fibres=fibres.uniform((1, 0, 0), (0, 1, 0), 35.0),
                      dirichlet=symmetry_planes())
     n = len(mech.activation.gamma_l.x.array)
@@ -159,9 +161,10 @@ def test_pure_active_shortening_is_stress_free():
 
 @pytest.mark.mpi
 def test_activation_law_from_smc_potential():
-    """gamma_j = -beta_j <u_s - u_th>_+ at the nodes, capped; the result is F = F_a."""
+    """gamma_j = -beta_j <u_s - u_th>_+ at the nodes, capped; the result is F = F_a (for the
+    isochoric law)."""
     domain = cube(1)
-    cfg = mechanics_config()
+    cfg = mechanics_config(**{"activation.isochoric": True})
     mech = Mechanics(domain, cfg, fibres=fibres.uniform((1, 0, 0), (0, 1, 0), 35.0),
                      dirichlet=symmetry_planes())
     us = fem.Function(mech.activation.P1)
@@ -174,11 +177,74 @@ def test_activation_law_from_smc_potential():
     assert np.allclose(state.gamma_l.x.array, g_l) and np.allclose(state.gamma_c.x.array, g_c)
     X, u, _ = nodal(mech)
     g_n = 1.0 / ((1 + g_l) * (1 + g_c)) - 1.0
-    assert np.max(np.abs(u - X * np.array([g_l, g_c, g_n]))) < 1e-9
+    # 3e-9 relative to the strains (g_n = 1.6 at the default beta; Newton's tolerance)
+    assert np.max(np.abs(u - X * np.array([g_l, g_c, g_n]))) < 1e-9 * max(1.0, abs(g_n)) * 3
     us.x.array[:] = act.threshold - 0.05          # below threshold: relaxed
     mech.set_activation(us)
     mech.solve()
     assert np.max(np.abs(mech.displacement.x.array)) < 1e-10
+
+
+def _free_stretches_non_isochoric(g_l, g_c, omega_deg, m):
+    """The homogeneous answer for a free cube under the uniform non-isochoric active strain
+    F_a = diag(1 + g_l, 1 + g_c, 1), written out independently of the code's UFL: with
+    F = diag(lam) (det = 1) and C_e = diag(lam^2 / a^2), traction-free means
+    lam_i dPsi/dlam_i = p for i = 1, 2, 3, where Psi = J_a [mu (I1_e - 3 - 2 ln J_e)
+    + sum_f k1/(4 k2) (exp(k2 <I4_f - 1>_+^2) - 1)] (the material module's energy). Returns
+    (lam, p). Without fibres the answer is lam = J_a^(-1/3) a, p = 2 mu (J_a^(1/3) - J_a)."""
+    from scipy.optimize import fsolve
+    a = np.array([1 + g_l, 1 + g_c, 1.0])
+    Ja = a.prod()
+    w, c2 = math.sin(math.radians(omega_deg))**2, math.cos(math.radians(omega_deg))**2
+    # (k1, k2, weights of C_e's diagonal in I4): l, c, d1, d2 (d1 and d2 alike here)
+    families = [(m.k1_l_kPa, m.k2_l, (1, 0, 0)), (m.k1_c_kPa, m.k2_c, (0, 1, 0)),
+                (m.k1_d_kPa, m.k2_d, (w, c2, 0)), (m.k1_d_kPa, m.k2_d, (w, c2, 0))]
+
+    def equations(z):
+        lam = np.array([z[0], z[1], 1.0 / (z[0] * z[1])])
+        ce = lam**2 / a**2
+        dpsi = m.mu_kPa * (2 * lam / a**2 - 2 / lam)
+        for k1, k2, weights in families:
+            e = max(np.dot(weights, ce) - 1.0, 0.0)
+            dpsi = dpsi + 0.5 * k1 * e * math.exp(k2 * e * e) * np.array(weights) * 2 * lam / a**2
+        return Ja * lam * dpsi - z[2]
+
+    z = fsolve(equations, [1 + g_l, 1 + g_c, 0.0], xtol=1e-14)
+    assert np.max(np.abs(equations(z))) < 1e-12
+    return np.array([z[0], z[1], 1.0 / (z[0] * z[1])]), z[2]
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("with_fibres", [False, True])
+def test_non_isochoric_active_strain_on_a_free_cube(with_fibres):
+    """gamma_n = 0 (det F_a < 1, the default law): the incompressible cube cannot follow F_a,
+    so it shortens by J_a^(-1/3) F_a (no fibres) and carries a pressure; with the paper's
+    healthy fibres the stretches come from the 3-equation balance above."""
+    domain = cube(2)
+    cfg = mechanics_config(**{"activation.isochoric": False})
+    if not with_fibres:
+        for key in ("k1_l_kPa", "k1_c_kPa", "k1_d_kPa"):
+            setattr(cfg.material.healthy, key, 0.0)
+    mech = Mechanics(domain, cfg, fibres=fibres.uniform((1, 0, 0), (0, 1, 0), 35.0),
+                     dirichlet=symmetry_planes())
+    n = len(mech.activation.gamma_l.x.array)
+    g_l, g_c = -0.2, -0.1
+    mech.set_activation_strains(np.full(n, g_l), np.full(n, g_c))
+    mech.solve()
+    X, u, p = nodal(mech)
+    lam, p_exact = _free_stretches_non_isochoric(g_l, g_c, 35.0, cfg.material.healthy)
+    Ja = (1 + g_l) * (1 + g_c)
+    if not with_fibres:
+        assert np.allclose(lam, Ja**(-1 / 3) * np.array([1 + g_l, 1 + g_c, 1.0]), atol=1e-12)
+        assert abs(p_exact - 2 * MU * (Ja**(1 / 3) - Ja)) < 1e-12
+    assert np.max(np.abs(u - X * (lam - 1.0))) < 1e-9
+    assert np.max(np.abs(p - p_exact)) < 1e-8
+    # the printed (paper's) pressure: for the paper's J_a mu (I1_e - 3) - p (J - 1) without
+    # fibres the multiplier of the free cube is 2 mu J_a^(1/3); in general p + 2 mu J_a
+    probes = PointProbes(domain.mesh, np.array([[0.3, 0.4, 0.5], [0.9, 0.1, 0.2]]), ["a", "b"])
+    printed = paper_pressure_at(probes, mech)[:, 0]
+    paper = 2 * MU * Ja**(1 / 3) if not with_fibres else p_exact + 2 * MU * Ja
+    assert np.allclose(printed, paper, rtol=0, atol=1e-8)
 
 
 def _volume_defect(n, element):
