@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from parallel_gut import config, simulation
-from parallel_gut.bench.common import prepare, pyplot, save
+from parallel_gut.bench.common import ISOCHORIC_LAW_03, prepare, pyplot, save
 
 PAPER = {"unconfined": 1.517, "mesentery": 0.85}   # peak |u| [cm], paper Appendix C, Sec. 4.3
 WORK = Path("results") / "calibration-runs"
@@ -30,28 +30,48 @@ WORK = Path("results") / "calibration-runs"
 WARMUP_S = 100.0
 WINDOW_S = 11.0
 
-#: (label, --set list); the unconfined scene ignores the mesentery keys (no springs)
+#: the law before issue 10's recalibration: isochoric active strain, beta_l = beta_c = 0.3
+ISOCHORIC_03 = dict(s.split("=") for s in ISOCHORIC_LAW_03)
+
+
+def _beta(value: float) -> dict:
+    return {"mechanics.activation.beta_l": value, "mechanics.activation.beta_c": value}
+
+
+def _isochoric(**changes) -> dict:
+    """The isochoric law at beta 0.3 with ``changes`` (keys without "mechanics.")."""
+    return {**ISOCHORIC_03, **{f"mechanics.{k}": v for k, v in changes.items()}}
+
+
+_NON = {"mechanics.activation.isochoric": "false"}
+#: (label, --set dict); the unconfined scene ignores the mesentery keys (no springs)
 CASES = [
-    ("beta 0.3 (default)", {}),
-    ("beta 0.1", {"mechanics.activation.beta_l": 0.1, "mechanics.activation.beta_c": 0.1}),
-    ("beta 0.15", {"mechanics.activation.beta_l": 0.15, "mechanics.activation.beta_c": 0.15}),
-    ("beta 0.2", {"mechanics.activation.beta_l": 0.2, "mechanics.activation.beta_c": 0.2}),
-    ("beta_l 0.3, beta_c 0.1", {"mechanics.activation.beta_c": 0.1}),
-    ("beta_l 0.1, beta_c 0.3", {"mechanics.activation.beta_l": 0.1}),
-    ("u_th 0.2", {"mechanics.activation.threshold": 0.2}),
-    ("u_th 0.25", {"mechanics.activation.threshold": 0.25}),
-    ("u_th 0.3", {"mechanics.activation.threshold": 0.3}),
-    ("R = 0.5 r_outer", {"mechanics.robin.R_cm": "half"}),
-    ("R = 4 r_outer", {"mechanics.robin.R_cm": "four"}),
+    ("non-isochoric, beta 0.48 (default)", {}),
+    ("isochoric, beta 0.3", _isochoric()),
+    ("isochoric, beta 0.1", {**ISOCHORIC_03, **_beta(0.1)}),
+    ("isochoric, beta 0.15", {**ISOCHORIC_03, **_beta(0.15)}),
+    ("isochoric, beta 0.2", {**ISOCHORIC_03, **_beta(0.2)}),
+    ("isochoric, beta_l 0.3, beta_c 0.1", _isochoric(**{"activation.beta_c": 0.1})),
+    ("isochoric, beta_l 0.1, beta_c 0.3", _isochoric(**{"activation.beta_l": 0.1})),
+    ("isochoric, u_th 0.2", _isochoric(**{"activation.threshold": 0.2})),
+    ("isochoric, u_th 0.25", _isochoric(**{"activation.threshold": 0.25})),
+    ("isochoric, u_th 0.3", _isochoric(**{"activation.threshold": 0.3})),
+    ("isochoric, R = 0.5 r_outer", _isochoric(**{"robin.R_cm": "half"})),
+    ("isochoric, R = 4 r_outer", _isochoric(**{"robin.R_cm": "four"})),
     # not free (Table 2 gives eta_max, eta_min): what the springs would have to be instead
-    ("eta x 0.5 (not free)", {"mechanics.robin.eta_max_kPa_cm": 0.15,
-                              "mechanics.robin.eta_min_kPa_cm": 0.05}),
-    ("eta x 0.25 (not free)", {"mechanics.robin.eta_max_kPa_cm": 0.075,
-                               "mechanics.robin.eta_min_kPa_cm": 0.025}),
-    ("beta 0.2, eta x 0.25", {"mechanics.activation.beta_l": 0.2,
-                              "mechanics.activation.beta_c": 0.2,
-                              "mechanics.robin.eta_max_kPa_cm": 0.075,
-                              "mechanics.robin.eta_min_kPa_cm": 0.025}),
+    ("isochoric, eta x 0.5 (not free)", _isochoric(**{"robin.eta_max_kPa_cm": 0.15,
+                                                      "robin.eta_min_kPa_cm": 0.05})),
+    ("isochoric, eta x 0.25 (not free)", _isochoric(**{"robin.eta_max_kPa_cm": 0.075,
+                                                       "robin.eta_min_kPa_cm": 0.025})),
+    ("isochoric, beta 0.2, eta x 0.25", {**_isochoric(**{"robin.eta_max_kPa_cm": 0.075,
+                                                         "robin.eta_min_kPa_cm": 0.025}),
+                                         **_beta(0.2)}),
+    # the active strain without the radial term (gamma_n = 0, det F_a < 1; the default since
+    # issue 10): the incompressible wall resists the contraction's volume change
+    ("non-isochoric, beta 0.3", {**_NON, **_beta(0.3)}),
+    ("non-isochoric, beta 0.45", {**_NON, **_beta(0.45)}),
+    ("non-isochoric, beta 0.5", {**_NON, **_beta(0.5)}),
+    ("non-isochoric, beta 0.6", {**_NON, **_beta(0.6)}),
 ]
 QUICK = CASES[:2]
 

@@ -8,6 +8,12 @@ from pathlib import Path
 from parallel_gut import compat
 from parallel_gut.io.output import write_json
 
+#: --set list of the activation law before issue 10 (isochoric, beta 0.3): the law the
+#: committed stability, multirate and mechanics-solver benchmarks were measured on, pinned
+#: by them so that their figures stay reproducible under today's default
+ISOCHORIC_LAW_03 = ["mechanics.activation.isochoric=true", "mechanics.activation.beta_l=0.3",
+                    "mechanics.activation.beta_c=0.3"]
+
 
 def prepare(out_dir, comm) -> Path:
     out = Path(out_dir)

@@ -16,11 +16,11 @@ import numpy as np
 
 from parallel_gut import config
 from parallel_gut import simulation
-from parallel_gut.bench.common import prepare, pyplot, save
+from parallel_gut.bench.common import ISOCHORIC_LAW_03, prepare, pyplot, save
 
 SETTINGS = ["geometry.tube.mesh_size_cm=0.5", "geometry.tube.contact_mesh_size_cm=0.35",
             "output.fields=false", "output.lumen_probes=8", "warmup.duration_s=20",
-            "time.end_time_s=24", "time.output_interval_s=1.0"]
+            "time.end_time_s=24", "time.output_interval_s=1.0", *ISOCHORIC_LAW_03]
 
 
 def _displacements(folder) -> np.ndarray:

@@ -35,14 +35,15 @@ from pathlib import Path
 import numpy as np
 
 from parallel_gut import config, simulation
-from parallel_gut.bench.common import prepare, pyplot, save
+from parallel_gut.bench.common import ISOCHORIC_LAW_03, prepare, pyplot, save
 from parallel_gut.solvers.options import temporary
 
 NAME = "mechanics-solvers"
 SCENE = "mesentery"
 #: the window the committed figures were measured on (the default scene's before it became
 #: 170-205 s): the first proximal contraction after a 100 s warm-up
-SETTINGS = ["output.fields=false", "warmup.duration_s=100", "time.end_time_s=111"]
+SETTINGS = ["output.fields=false", "warmup.duration_s=100", "time.end_time_s=111",
+            *ISOCHORIC_LAW_03]
 PREFIX = "mech_"
 LEGACY, DEFAULT = "fieldsplit-legacy", "fieldsplit"
 

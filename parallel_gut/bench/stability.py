@@ -50,12 +50,14 @@ from pathlib import Path
 
 import numpy as np
 
-from parallel_gut.bench.common import prepare, pyplot, save
+from parallel_gut.bench.common import ISOCHORIC_LAW_03, prepare, pyplot, save
 
 NAME = "stability"
 SCENE = "mesentery"
 END_TIME_S = 106.0
-BASE = ["warmup.duration_s=100", f"time.end_time_s={END_TIME_S:g}", "output.fields=false"]
+# the law the committed map was measured on, pinned (a case's beta comes after it and wins)
+BASE = ["warmup.duration_s=100", f"time.end_time_s={END_TIME_S:g}", "output.fields=false",
+        *ISOCHORIC_LAW_03]
 DEFAULTS = {"penalty_scale": 1.0, "dt_s": 0.1, "mechanics_every": 10, "beta_l": 0.3,
             "beta_c": 0.3, "max_shortening": 0.5, "mesh_size_cm": 0.35,
             "augmented_lagrangian": False, "linear_solver": "fieldsplit"}

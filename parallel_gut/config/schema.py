@@ -266,17 +266,20 @@ class RobinConfig:
 @dataclass
 class ActivationConfig:
     """Active strain F_a = I + gamma_l l(x)l + gamma_c c(x)c + gamma_n n(x)n (docs/model.md)."""
-    beta_l: float = _f(0.3, "longitudinal coupling: gamma_l = -beta_l <u_s - u_th>_+ [-] "
+    beta_l: float = _f(0.48, "longitudinal coupling: gamma_l = -beta_l <u_s - u_th>_+ [-] "
                        "(a choice, calibrated on the mesentery scene: docs/model.md)",
                        min=0.0, max=100.0)
-    beta_c: float = _f(0.3, "circumferential coupling: gamma_c = -beta_c <u_s - u_th>_+ [-] "
+    beta_c: float = _f(0.48, "circumferential coupling: gamma_c = -beta_c <u_s - u_th>_+ [-] "
                        "(a choice, calibrated with beta_l)", min=0.0, max=100.0)
     threshold: float = _f(0.1, "SMC potential u_th below which the muscle is relaxed [-]",
                           min=-1.0, max=2.0)
     max_shortening: float = _f(0.5, "cap on -gamma_j, keeps F_a invertible [-]", min=0.0,
                                max=0.9)
-    isochoric: bool = _f(True, "radial term gamma_n = 1/((1+gamma_l)(1+gamma_c)) - 1 so that "
-                         "det F_a = 1 (the incompressible wall can then shorten stress-free)")
+    isochoric: bool = _f(False, "add the radial term gamma_n = 1/((1+gamma_l)(1+gamma_c)) - 1 "
+                         "so that det F_a = 1 (the incompressible wall then shortens "
+                         "stress-free); false: gamma_n = 0, F_a = I + gamma_l l(x)l + "
+                         "gamma_c c(x)c as in docs/model.md, and the wall resists the "
+                         "contraction's volume change (the paper's manometry waves)")
     relaxation_time_s: float = _f(0.0, "first-order lag tau dgamma/dt = gamma* - gamma; 0 = "
                                   "gamma follows u_s instantly [s]", min=0.0, max=MAX_TIME_S)
 

@@ -14,8 +14,8 @@ split (kinematics: F = F_e F_a, C_e = F_e^T F_e, J_e = det F_e, J_a = det F_a):
   needs p = 2 mu, which a continuous pressure cannot follow across zones with different mu.
 * <x>_+ = max(x, 0): fibres carry load only when stretched (tension-compression switch);
   k1/(4 k2) (not /(2 k2)) as printed. d1 and d2 share the collagen parameters k1^d, k2^d.
-* J_a = 1 for the default isochoric activation; the factor keeps the energy per reference
-  volume right otherwise.
+* J_a = det F_a < 1 for the default (non-isochoric) activation: the factor turns the energy
+  per intermediate volume into one per reference volume. J_a = 1 for the isochoric law.
 
 Parameters are DG0 fields built from the cell tags (healthy, pre-strangulation,
 strangulation, adhesion), so one form serves every zone.
