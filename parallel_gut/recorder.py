@@ -105,7 +105,7 @@ class Recorder:
         self.history, self.series, self.times = [], [], []
         self.coupled = []       # per output: after the first mechanics solve
         self.peaks = {"peak_displacement_cm": 0.0, "smallest_gap_cm": float("inf"),
-                      "peak_contact_pressure_kPa": 0.0}
+                      "peak_contact_pressure_kPa": 0.0, "peak_contact_force_kPa_cm2": 0.0}
         self.violations = {}    # kind -> {first_time_s, worst, tolerance, outputs, message}
         self.zones = zones.ZoneResults(domain, mechanics, [contact])  # results.zones
         self._rank = domain.mesh.comm.rank
@@ -169,11 +169,14 @@ class Recorder:
             entry.update(smallest_gap_cm=st["smallest_gap_cm"],
                          max_penetration_cm=st["max_penetration_cm"],
                          max_contact_pressure_kPa=st["max_pressure_kPa"],
-                         active_contact_points=st["active_points"])
+                         active_contact_points=st["active_points"],
+                         contact_force_kPa_cm2=_contact_force(st))
             if st["smallest_gap_cm"] is not None:
                 peaks["smallest_gap_cm"] = min(peaks["smallest_gap_cm"], st["smallest_gap_cm"])
             peaks["peak_contact_pressure_kPa"] = max(peaks["peak_contact_pressure_kPa"],
                                                      st["max_pressure_kPa"])
+            peaks["peak_contact_force_kPa_cm2"] = max(peaks["peak_contact_force_kPa_cm2"],
+                                                      entry["contact_force_kPa_cm2"])
         peaks["peak_displacement_cm"] = max(peaks["peak_displacement_cm"],
                                             entry["max_displacement_cm"])
         self._flag_violations(t, entry, st["h_cm"] if contact is not None else None)
@@ -253,6 +256,7 @@ class Recorder:
             gap = self.peaks["smallest_gap_cm"]
             results["smallest_gap_cm"] = gap if np.isfinite(gap) else None
             results["peak_contact_pressure_kPa"] = self.peaks["peak_contact_pressure_kPa"]
+            results["peak_contact_force_kPa_cm2"] = self.peaks["peak_contact_force_kPa_cm2"]
             results["contact"] = self.contact.stats()
             results["max_penetration_over_h"] = max(
                 (h.get("max_penetration_over_h", 0.0) for h in self.history), default=0.0)
@@ -277,3 +281,12 @@ class Recorder:
         crossings = np.array([nodal_at_probes(self.ep, probes, activation.crossings[:, k])
                               for k in range(activation.crossings.shape[1])])  # (K, 2)
         return analysis.wave_delay(crossings[:, 0], crossings[:, 1])
+
+
+def _contact_force(stats: dict) -> float:
+    """The contact force [kPa cm^2 = 0.1 N] of a contact's ``stats()``: per pair the mean of
+    |int t dA_0| over its two surfaces (equal and opposite where the pair is balanced),
+    summed over the pairs. An integral of the pressure, so it converges under refinement
+    where the pointwise extremes (smallest gap, peak pressure) need not."""
+    pairs = stats.get("pairs", {"": stats})
+    return float(sum(0.5 * sum(p["contact_force_norm"]) for p in pairs.values()))

@@ -4,8 +4,9 @@ The healthy scene (``mesentery``: EP + active mechanics + springs + self-contact
 of mesh sizes from the coarse default down to the finest that fits, plus levels of the EP
 step and of ``coupling.mechanics_every`` at the middle mesh. For every run the quantities a
 user reads off the scene -- peak |u|, |u|(t) at the paper's probes, the smallest gap, the
-peak contact pressure, the first activation times along the tube, the wave delay and the
-volume defect -- and their relative errors against the finest mesh level (the time levels
+peak contact pressure, the contact force (its peak, and its history as a relative L2 over
+the window: integrals of the pressure, where the gap and pressure are pointwise extremes),
+the first activation times along the tube, the wave delay and the volume defect -- and their relative errors against the finest mesh level (the time levels
 against the middle mesh at the default dt, which is what they vary). Where the three finest
 mesh levels are monotone, a Richardson estimate of the observed order and of the finest
 level's own error is given; where they are not, the JSON says so (``asymptotic: false``).
@@ -28,12 +29,19 @@ WORK = Path("results") / "coupled-convergence-runs"
 SCENE = "mesentery"
 CONTACT_RATIO = 0.25 / 0.35        # contact-surface size / mesh size, as in the scene
 MESHES = (0.35, 0.25, 0.2, 0.15)
-MIDDLE = 0.25
+#: the time levels at the middle mesh: the EP step halved and doubled at a fixed mechanics
+#: interval of 1 s, and the mechanics interval halved and doubled at dt 0.1 s. The mechanics
+#: also stops at every output, so the 2 s interval needs outputs every 2 s (its series are
+#: compared at the times both runs have)
 TIME_LEVELS = ({"dt_s": 0.2, "mechanics_every": 5}, {"dt_s": 0.05, "mechanics_every": 20},
                {"dt_s": 0.1, "mechanics_every": 5}, {"dt_s": 0.1, "mechanics_every": 20})
+OUTPUT_INTERVAL_S = 1.0
 PROBES = ("paper_1", "paper_2")
 QOIS = ("peak_displacement", "probe_displacement_l2", "smallest_gap", "peak_contact_pressure",
-        "first_activation", "wave_delay", "volume_defect")
+        "peak_contact_force", "contact_force_l2", "first_activation", "wave_delay",
+        "volume_defect")
+SCALARS = ("peak_displacement", "smallest_gap", "peak_contact_pressure", "peak_contact_force",
+           "wave_delay", "volume_defect")
 
 
 #: the window: the first 11 s of the scene's coupled window (its first full proximal
@@ -43,7 +51,9 @@ WINDOW_S = 11.0
 
 def _sets(h: float, dt: float, every: int, extra=()) -> list[str]:
     warmup = config.load(SCENE, []).warmup.duration_s
+    interval = max(OUTPUT_INTERVAL_S, every * dt)
     return [f"time.end_time_s={warmup + WINDOW_S:g}", f"geometry.tube.mesh_size_cm={h:g}",
+            f"time.output_interval_s={interval:g}",
             f"geometry.tube.contact_mesh_size_cm={round(CONTACT_RATIO * h, 3):g}",
             f"ep.dt_s={dt:g}", f"coupling.mechanics_every={every}", "output.fields=false",
             *extra]
@@ -71,7 +81,11 @@ def quantities(folder: Path) -> dict:
         cols = [header.index(f"{p}.u_{c}") for c in "xyz"]
         series[p] = np.linalg.norm(rows[:, cols], axis=1)
     lumen = [q for q in res["probes"] if q["name"].startswith("s")]
+    history = res["mechanics"]["history"]
     return {"t": rows[:, 0], "probe_displacement": series,
+            "t_history": np.array([h["t_s"] for h in history]),
+            "contact_force": np.array([h.get("contact_force_kPa_cm2", np.nan) for h in history]),
+            "peak_contact_force": res.get("peak_contact_force_kPa_cm2"),
             "peak_displacement": res["peak_displacement_cm"],
             "smallest_gap": res.get("smallest_gap_cm"),
             "peak_contact_pressure": res.get("peak_contact_pressure_kPa"),
@@ -94,16 +108,13 @@ def _rel(a, b) -> float | None:
 
 def errors(q: dict, ref: dict) -> dict:
     """Relative errors of the run ``q`` against the reference run ``ref``."""
-    out = {k: _rel(q[k], ref[k]) for k in ("peak_displacement", "smallest_gap",
-                                            "peak_contact_pressure", "wave_delay",
-                                            "volume_defect")}
-    l2 = []
-    for p in PROBES:
-        a, b = q["probe_displacement"][p], ref["probe_displacement"][p]
-        n = min(len(a), len(b))
-        if n and np.linalg.norm(b[:n]) > 0:
-            l2.append(np.linalg.norm(a[:n] - b[:n]) / np.linalg.norm(b[:n]))
+    out = {k: _rel(q[k], ref[k]) for k in SCALARS}
+    l2 = [_series_l2(q["t"], q["probe_displacement"][p], ref["t"], ref["probe_displacement"][p])
+          for p in PROBES]
+    l2 = [e for e in l2 if e is not None]
     out["probe_displacement_l2"] = float(max(l2)) if l2 else None
+    out["contact_force_l2"] = _series_l2(q["t_history"], q["contact_force"],
+                                         ref["t_history"], ref["contact_force"])
     # activation times: the largest error over the tube relative to the reference's delay
     # since the window's start (an absolute time would make any error look small)
     t0 = ref["window_s"][0]
@@ -112,6 +123,15 @@ def errors(q: dict, ref: dict) -> dict:
     out["first_activation"] = float(np.max(np.abs(a[both] - b[both]) / (b[both] - t0))) \
         if np.any(both) else None
     return out
+
+
+def _series_l2(t, a, t_ref, b) -> float | None:
+    """||a - b|| / ||b|| over the output times both series have (to 1e-6 s)."""
+    _, i, j = np.intersect1d(np.round(t, 6), np.round(t_ref, 6), return_indices=True)
+    a, b = np.asarray(a)[i], np.asarray(b)[j]
+    keep = np.isfinite(a) & np.isfinite(b)
+    norm = np.linalg.norm(b[keep])
+    return float(np.linalg.norm(a[keep] - b[keep]) / norm) if norm > 0 else None
 
 
 def richardson(values: list[float], ratio: float) -> dict:
@@ -149,15 +169,12 @@ def run(out_dir, comm, quick: bool = False) -> dict:
                      "reference": "finest mesh" if ref is finest else f"h = {middle:g}, dt 0.1, every 10",
                      "dofs": v["dofs"], "wall_s": v["wall_s"], "peak_rss_MiB": v["peak_rss_MiB"],
                      "newton_its": v["newton_its"],
-                     "values": {k: v[k] for k in ("peak_displacement", "smallest_gap",
-                                                  "peak_contact_pressure", "wave_delay",
-                                                  "volume_defect")},
+                     "values": {k: v[k] for k in SCALARS},
                      "errors": errors(v, ref) if v is not ref else None})
     rich = {}
     if len(meshes) >= 3:
         ratio = meshes[-2] / meshes[-1]
-        for key in ("peak_displacement", "smallest_gap", "peak_contact_pressure",
-                    "wave_delay", "volume_defect"):
+        for key in SCALARS:
             vals = [q[(h, 0.1, 10)][key] for h in meshes[-3:]]
             if all(v is not None for v in vals):
                 rich[key] = richardson(vals, ratio)
@@ -171,7 +188,7 @@ def run(out_dir, comm, quick: bool = False) -> dict:
 
 def _figure(runs):
     plt = pyplot()
-    fig, axes = plt.subplots(2, 4, figsize=(16, 7), sharex=True)
+    fig, axes = plt.subplots(2, 5, figsize=(19, 7), sharex=True)
     for ax, key in zip(axes.ravel(), QOIS):
         for kind, marker in (("mesh", "o-"), ("time", "s")):
             sel = [r for r in runs if r["errors"] and r["errors"].get(key) is not None
