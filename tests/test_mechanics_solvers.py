@@ -346,11 +346,16 @@ def test_a_stale_lagged_preconditioner_is_rebuilt_and_newton_still_converges():
     # one mesh for both (two meshes may be partitioned differently on 2 ranks)
     V = compat.function_space(dmesh.create_unit_square(MPI.COMM_WORLD, 12, 12), "Lagrange", 1)
     reference, exact = _nonlinear_diffusion(V, "lagref_", 1)
-    assert exact.solve().converged
+    unlagged = exact.solve()
+    assert unlagged.converged
     u, problem = _nonlinear_diffusion(V, "lagged_", 4)
     result = problem.solve()
     assert result.converged and result.retried_fresh_pc
     assert problem.fresh_pc_retries == 1
+    # the residual history is the converged attempt's (the unlagged Newton's), the counts
+    # add both attempts
+    assert np.allclose(result.residual_norms, unlagged.residual_norms, rtol=1e-8, atol=0)
+    assert result.newton_its > unlagged.newton_its
     err = MPI.COMM_WORLD.allreduce(float(np.max(np.abs(u.x.array - reference.x.array))),
                                    op=MPI.MAX)
     assert err < 1e-10 * MPI.COMM_WORLD.allreduce(float(np.max(np.abs(reference.x.array))),

@@ -181,7 +181,8 @@ class SNESProblem:
         lag when contact switches on or a stiff spring engages, and the Krylov solve then
         fails (DIVERGED_LINEAR_SOLVE) though Newton would converge: such a solve is
         repeated once from the same start with the preconditioner rebuilt at every
-        iteration (``retried_fresh_pc``; the counts add both attempts)."""
+        iteration (``retried_fresh_pc``; the counts add both attempts, the residual norms
+        are the converged attempt's)."""
         vec = compat.petsc_vec(self.state)
         vec.copy(self.x)
         start = self.x.copy()
@@ -201,7 +202,7 @@ class SNESProblem:
             result = SolveResult(retry.converged, retry.reason,
                                  result.newton_its + retry.newton_its,
                                  result.krylov_its + retry.krylov_its,
-                                 result.residual_norms + retry.residual_norms,
+                                 retry.residual_norms,
                                  retried_fresh_pc=True)
             self.fresh_pc_retries += 1
         self._copy_in(self.x if result.converged else start)
