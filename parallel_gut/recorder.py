@@ -154,8 +154,10 @@ class Recorder:
         output.write_fields(t)
         if self.mechanics is not None:
             self.history.append(self._diagnostics(t, report))
-        self.zones.record()
-        self.coupled.append(self.mechanics is not None and self.mechanics.stats()["steps"] > 0)
+        # a coupled output: one after the first mechanics solve
+        coupled = self.mechanics is not None and self.mechanics.stats()["steps"] > 0
+        self.zones.record(coupled)
+        self.coupled.append(coupled)
 
     def _diagnostics(self, t: float, report) -> dict:
         mech, contact, peaks = self.mechanics, self.contact, self.peaks

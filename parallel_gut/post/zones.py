@@ -76,8 +76,9 @@ class ZoneResults:
             n_owned = V.dofmap.index_map.size_local
             self._node_zone = zone_of_points(domain, V.tabulate_dof_coordinates()[:n_owned])
 
-    def record(self) -> None:
-        """Sample the current state (an output time)."""
+    def record(self, coupled: bool) -> None:
+        """Sample the current state (an output time); ``coupled``: a mechanics solve has
+        happened (the state before the first one is not a coupled output)."""
         if self.mechanics is None:
             return
         n = len(self.peak_u)
@@ -88,8 +89,8 @@ class ZoneResults:
         glob = np.empty_like(local)
         self.comm.Allreduce(local, glob, op=MPI.MAX)
         self.peak_u = np.maximum(self.peak_u, glob)
-        if self.mechanics.stats()["steps"] == 0:
-            return          # the state before any mechanics solve is not a coupled output
+        if not coupled:
+            return
         self.coupled_outputs += 1
         sums, counts, peaks = np.zeros(n), np.zeros(n, dtype=np.int64), np.zeros(n)
         for key, data in self._contact_points():
