@@ -20,6 +20,9 @@ def test_richardson_recovers_order_and_limit():
 def test_richardson_refuses_non_monotone_ladders():
     assert not richardson([1.0, 1.2, 1.1], 2.0)["asymptotic"]      # oscillating
     assert not richardson([1.0, 1.1, 1.3], 2.0)["asymptotic"]      # differences grow
+    # differences that barely shrink (order 0.03, as the P1-P1 volume defect's on the
+    # committed ladder): no extrapolation
+    assert not richardson([0.0623, 0.0540, 0.0457 + 1e-4], 4 / 3)["asymptotic"]
 
 
 def test_series_error_on_the_common_output_times():

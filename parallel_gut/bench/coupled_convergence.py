@@ -134,14 +134,22 @@ def _series_l2(t, a, t_ref, b) -> float | None:
     return float(np.linalg.norm(a[keep] - b[keep]) / norm) if norm > 0 else None
 
 
+#: below this observed order a Richardson extrapolation is not trusted
+MIN_ORDER = 0.5
+
+
 def richardson(values: list[float], ratio: float) -> dict:
     """Observed order and the finest value's error from three levels h, h/r, h/r^2 (coarse
-    first); ``asymptotic`` False where the differences do not shrink monotonically."""
+    first); ``asymptotic`` False where the differences do not shrink monotonically, or
+    shrink at an observed order below MIN_ORDER."""
     q1, q2, q3 = values
     d1, d2 = q2 - q1, q3 - q2
     if d1 == 0 or d2 == 0 or np.sign(d1) != np.sign(d2) or abs(d2) >= abs(d1):
         return {"asymptotic": False}
     p = float(np.log(abs(d1 / d2)) / np.log(ratio))
+    if p < MIN_ORDER:
+        # differences that barely shrink: the extrapolation d2 / (r^p - 1) is unbounded
+        return {"asymptotic": False, "order": p}
     extrapolated = q3 + d2 / (ratio ** p - 1.0)
     return {"asymptotic": True, "order": p,
             "finest_rel_error": _rel(q3, extrapolated), "extrapolated": float(extrapolated)}
