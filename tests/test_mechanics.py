@@ -141,19 +141,25 @@ def test_uniaxial_stretch_fibre_across_is_switched_off():
     assert abs(reaction_x_on_right_face(mech) - P_xx) < 1e-8 * abs(P_xx)
 
 
+def _uniformly_activated_cube(cfg, g_l, g_c):
+    """The unit cube on symmetry planes, unloaded, under uniform (gamma_l, gamma_c) along
+    (x, y), solved: (domain, mechanics, X, u, p) at the nodes."""
+    domain = cube(2)
+    mech = Mechanics(domain, cfg, fibres=fibres.uniform((1, 0, 0), (0, 1, 0), 35.0),
+                     dirichlet=symmetry_planes())
+    n = len(mech.activation.gamma_l.x.array)
+    mech.set_activation_strains(np.full(n, g_l), np.full(n, g_c))
+    mech.solve()
+    return (domain, mech, *nodal(mech))
+
+
 @pytest.mark.mpi
 def test_pure_active_shortening_is_stress_free():
     """Zero load, uniform activation: F = F_a exactly (isochoric), p = 0, all four fibre
     families with the paper's healthy parameters at zero elastic stretch."""
-    domain = cube(2)
-    cfg = mechanics_config(**{"activation.isochoric": True})
-    mech = Mechanics(domain, cfg, fibres=fibres.uniform((1, 0, 0), (0, 1, 0), 35.0),
-                     dirichlet=symmetry_planes())
-    n = len(mech.activation.gamma_l.x.array)
     g_l, g_c = -0.2, -0.1
-    mech.set_activation_strains(np.full(n, g_l), np.full(n, g_c))
-    mech.solve()
-    X, u, p = nodal(mech)
+    _, _, X, u, p = _uniformly_activated_cube(mechanics_config(**{"activation.isochoric": True}),
+                                              g_l, g_c)
     g_n = 1.0 / ((1 + g_l) * (1 + g_c)) - 1.0
     assert np.max(np.abs(u - X * np.array([g_l, g_c, g_n]))) < 1e-9
     assert np.max(np.abs(p)) < 1e-8
@@ -220,18 +226,12 @@ def test_non_isochoric_active_strain_on_a_free_cube(with_fibres):
     """gamma_n = 0 (det F_a < 1, the default law): the incompressible cube cannot follow F_a,
     so it shortens by J_a^(-1/3) F_a (no fibres) and carries a pressure; with the paper's
     healthy fibres the stretches come from the 3-equation balance above."""
-    domain = cube(2)
     cfg = mechanics_config(**{"activation.isochoric": False})
     if not with_fibres:
         for key in ("k1_l_kPa", "k1_c_kPa", "k1_d_kPa"):
             setattr(cfg.material.healthy, key, 0.0)
-    mech = Mechanics(domain, cfg, fibres=fibres.uniform((1, 0, 0), (0, 1, 0), 35.0),
-                     dirichlet=symmetry_planes())
-    n = len(mech.activation.gamma_l.x.array)
     g_l, g_c = -0.2, -0.1
-    mech.set_activation_strains(np.full(n, g_l), np.full(n, g_c))
-    mech.solve()
-    X, u, p = nodal(mech)
+    domain, mech, X, u, p = _uniformly_activated_cube(cfg, g_l, g_c)
     lam, p_exact = _free_stretches_non_isochoric(g_l, g_c, 35.0, cfg.material.healthy)
     Ja = (1 + g_l) * (1 + g_c)
     if not with_fibres:
