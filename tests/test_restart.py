@@ -75,12 +75,15 @@ def _probes(folder) -> np.ndarray:
 
 
 def _assert_continues(resumed, whole, tol):
-    """The resumed run's rows equal the uninterrupted run's at the same times."""
+    """The resumed run's rows equal the uninterrupted run's at the same times, to ``tol``
+    relative to the largest value (the paper's pressure columns are about 5 kPa; Newton's
+    tolerance is relative)."""
     a, b = _probes(whole), _probes(resumed)
     rows = [np.flatnonzero(np.isclose(a[:, 0], t, atol=1e-9)) for t in b[:, 0]]
     assert all(len(r) == 1 for r in rows), (a[:, 0], b[:, 0])
     a = a[[r[0] for r in rows]]
-    assert np.max(np.abs(b[:, 1:] - a[:, 1:])) <= tol
+    scale = max(1.0, float(np.max(np.abs(a[:, 1:]))))
+    assert np.max(np.abs(b[:, 1:] - a[:, 1:])) <= tol * scale
 
 
 def _errors(stderr: str) -> list[str]:
