@@ -288,7 +288,8 @@ class Recorder:
 def _contact_force(stats: dict) -> float:
     """The contact force [kPa cm^2 = 0.1 N] of a contact's ``stats()``: per pair the mean of
     |int t dA_0| over its two surfaces (equal and opposite where the pair is balanced),
-    summed over the pairs. An integral of the pressure, so it converges under refinement
-    where the pointwise extremes (smallest gap, peak pressure) need not."""
+    summed over the pairs. An integral of the pressure, not a pointwise extreme like the
+    smallest gap and the peak pressure (on the U-tube it is no better converged than they
+    are: docs/accuracy.md)."""
     pairs = stats.get("pairs", {"": stats})
     return float(sum(0.5 * sum(p["contact_force_norm"]) for p in pairs.values()))

@@ -38,34 +38,32 @@ def _beta(value: float) -> dict:
     return {"mechanics.activation.beta_l": value, "mechanics.activation.beta_c": value}
 
 
-def _isochoric(**changes) -> dict:
-    """The isochoric law at beta 0.3 with ``changes`` (keys without "mechanics.")."""
-    return {**ISOCHORIC_03, **{f"mechanics.{k}": v for k, v in changes.items()}}
+def _isochoric(changes: dict | None = None) -> dict:
+    """The isochoric law at beta 0.3 with ``changes`` (--set keys) over it."""
+    return {**ISOCHORIC_03, **(changes or {})}
 
 
 _NON = {"mechanics.activation.isochoric": "false"}
+# not free (Table 2 gives eta_max, eta_min): what the springs would have to be instead
+_ETA_HALF = {"mechanics.robin.eta_max_kPa_cm": 0.15, "mechanics.robin.eta_min_kPa_cm": 0.05}
+_ETA_QUARTER = {"mechanics.robin.eta_max_kPa_cm": 0.075, "mechanics.robin.eta_min_kPa_cm": 0.025}
 #: (label, --set dict); the unconfined scene ignores the mesentery keys (no springs)
 CASES = [
     ("non-isochoric, beta 0.48 (default)", {}),
     ("isochoric, beta 0.3", _isochoric()),
-    ("isochoric, beta 0.1", {**ISOCHORIC_03, **_beta(0.1)}),
-    ("isochoric, beta 0.15", {**ISOCHORIC_03, **_beta(0.15)}),
-    ("isochoric, beta 0.2", {**ISOCHORIC_03, **_beta(0.2)}),
-    ("isochoric, beta_l 0.3, beta_c 0.1", _isochoric(**{"activation.beta_c": 0.1})),
-    ("isochoric, beta_l 0.1, beta_c 0.3", _isochoric(**{"activation.beta_l": 0.1})),
-    ("isochoric, u_th 0.2", _isochoric(**{"activation.threshold": 0.2})),
-    ("isochoric, u_th 0.25", _isochoric(**{"activation.threshold": 0.25})),
-    ("isochoric, u_th 0.3", _isochoric(**{"activation.threshold": 0.3})),
-    ("isochoric, R = 0.5 r_outer", _isochoric(**{"robin.R_cm": "half"})),
-    ("isochoric, R = 4 r_outer", _isochoric(**{"robin.R_cm": "four"})),
-    # not free (Table 2 gives eta_max, eta_min): what the springs would have to be instead
-    ("isochoric, eta x 0.5 (not free)", _isochoric(**{"robin.eta_max_kPa_cm": 0.15,
-                                                      "robin.eta_min_kPa_cm": 0.05})),
-    ("isochoric, eta x 0.25 (not free)", _isochoric(**{"robin.eta_max_kPa_cm": 0.075,
-                                                       "robin.eta_min_kPa_cm": 0.025})),
-    ("isochoric, beta 0.2, eta x 0.25", {**_isochoric(**{"robin.eta_max_kPa_cm": 0.075,
-                                                         "robin.eta_min_kPa_cm": 0.025}),
-                                         **_beta(0.2)}),
+    ("isochoric, beta 0.1", _isochoric(_beta(0.1))),
+    ("isochoric, beta 0.15", _isochoric(_beta(0.15))),
+    ("isochoric, beta 0.2", _isochoric(_beta(0.2))),
+    ("isochoric, beta_l 0.3, beta_c 0.1", _isochoric({"mechanics.activation.beta_c": 0.1})),
+    ("isochoric, beta_l 0.1, beta_c 0.3", _isochoric({"mechanics.activation.beta_l": 0.1})),
+    ("isochoric, u_th 0.2", _isochoric({"mechanics.activation.threshold": 0.2})),
+    ("isochoric, u_th 0.25", _isochoric({"mechanics.activation.threshold": 0.25})),
+    ("isochoric, u_th 0.3", _isochoric({"mechanics.activation.threshold": 0.3})),
+    ("isochoric, R = 0.5 r_outer", _isochoric({"mechanics.robin.R_cm": "half"})),
+    ("isochoric, R = 4 r_outer", _isochoric({"mechanics.robin.R_cm": "four"})),
+    ("isochoric, eta x 0.5 (not free)", _isochoric(_ETA_HALF)),
+    ("isochoric, eta x 0.25 (not free)", _isochoric(_ETA_QUARTER)),
+    ("isochoric, beta 0.2, eta x 0.25", _isochoric({**_beta(0.2), **_ETA_QUARTER})),
     # the active strain without the radial term (gamma_n = 0, det F_a < 1; the default since
     # issue 10): the incompressible wall resists the contraction's volume change
     ("non-isochoric, beta 0.3", {**_NON, **_beta(0.3)}),

@@ -6,8 +6,9 @@ step and of ``coupling.mechanics_every`` at the middle mesh. For every run the q
 user reads off the scene -- peak |u|, |u|(t) at the paper's probes, the smallest gap, the
 peak contact pressure, the contact force (its peak, and its history as a relative L2 over
 the window: integrals of the pressure, where the gap and pressure are pointwise extremes),
-the first activation times along the tube, the wave delay and the volume defect -- and their relative errors against the finest mesh level (the time levels
-against the middle mesh at the default dt, which is what they vary). Where the three finest
+the first activation times along the tube, the wave delay and the volume defect -- and
+their relative errors against the finest mesh level (the time levels against the middle
+mesh at the default dt, which is what they vary). Where the three finest
 mesh levels are monotone, a Richardson estimate of the observed order and of the finest
 level's own error is given; where they are not, the JSON says so (``asymptotic: false``).
 

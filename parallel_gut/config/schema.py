@@ -279,7 +279,7 @@ class ActivationConfig:
                          "so that det F_a = 1 (the incompressible wall then shortens "
                          "stress-free); false: gamma_n = 0, F_a = I + gamma_l l(x)l + "
                          "gamma_c c(x)c as in docs/model.md, and the wall resists the "
-                         "contraction's volume change (the paper's manometry waves)")
+                         "contraction's volume change")
     relaxation_time_s: float = _f(0.0, "first-order lag tau dgamma/dt = gamma* - gamma; 0 = "
                                   "gamma follows u_s instantly [s]", min=0.0, max=MAX_TIME_S)
 

@@ -8,9 +8,10 @@ from the EP or prescribed) gives the active strains at the nodes,
 
 and :mod:`parallel_gut.mechanics.forms` completes them with gamma_n: 0 by default (F_a = I +
 gamma_l l(x)l + gamma_c c(x)c, det F_a < 1, so the incompressible wall resists the
-contraction), or the isochoric radial term (det F_a = 1) with ``isochoric = true``. Each node develops the share ``contractility`` of its zone's material
-(1 in healthy tissue; the adhesion scene's scar band less). Optionally they are lagged, tau dgamma/dt = gamma* - gamma (backward Euler over
-the step).
+contraction), or the isochoric radial term (det F_a = 1) with ``isochoric = true``. Each
+node develops the share ``contractility`` of its zone's material (1 in healthy tissue; the
+adhesion scene's scar band less). Optionally they are lagged, tau dgamma/dt = gamma* -
+gamma (backward Euler over the step).
 
 The state: a step of the mechanics moves from the *accepted* strains and lumen pressure (the
 last converged step) to the step's *target*; the solver reaches it in load fractions
