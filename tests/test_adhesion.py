@@ -70,6 +70,7 @@ def _run_contracting_limb(tmp_path, name, adhesion: bool):
     pres.s_start_cm, pres.s_end_cm, pres.edge_cm = 2.0, 6.0, 1.0
     if not adhesion:
         cfg.geometry.zones = []
+        cfg.contact.tie_zone = ""
     out = MPI.COMM_WORLD.bcast(str(tmp_path / name), root=0)
     summary = simulation.run_scene(cfg, out, MPI.COMM_WORLD)
     rows = None

@@ -185,6 +185,17 @@ def test_unused_pairing_tolerance_is_still_accepted():
     assert "not used" in field.metadata["doc"]
 
 
+def test_a_tie_needs_its_zone_and_a_stiffness():
+    """contact.tie_zone names a zone the geometry has, with a positive K_tie: a tie on a
+    tube without that zone, or without stiffness, would silently hold nothing."""
+    with pytest.raises(ConfigError, match="contact.tie_zone"):
+        config.load("mesentery", ["contact.tie_zone=adhesion",
+                                  "contact.tie_stiffness_kPa_per_cm=50"])
+    with pytest.raises(ConfigError, match="contact.tie_stiffness_kPa_per_cm"):
+        config.load("adhesion", ["contact.tie_stiffness_kPa_per_cm=0"])
+    assert config.load("adhesion").contact.tie_zone == "adhesion"
+
+
 # --------------------------------------------------------------------------------------------
 # The mesh's size, before meshing
 @pytest.mark.parametrize("scene,sets,keys", [

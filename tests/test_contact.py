@@ -25,9 +25,11 @@ def constrained_modulus(E, nu):
     return E * (1 - nu) / ((1 + nu) * (1 - 2 * nu))
 
 
-def pressed_blocks(comm, gdim=2, degree=1, **contact_kw):
+def pressed_blocks(comm, gdim=2, degree=1, top_displacement=-DELTA, tie_region=None,
+                   **contact_kw):
     """Two laterally confined blocks (rollers on the sides), the lower one on rollers at its
-    bottom, the upper one's top moved down by DELTA; the facing facets do not match.
+    bottom, the upper one's top moved by ``top_displacement`` (down by DELTA); the facing
+    facets do not match. ``tie_region``: ElasticContactProblem's.
 
     Exact solution: uniaxial strain, uniform contact pressure p with
         DELTA - GAP = p (H/M_u + H/M_l) + penetration,   penetration = p / K0 (penalty);
@@ -35,14 +37,14 @@ def pressed_blocks(comm, gdim=2, degree=1, **contact_kw):
     cells = {2: ((5, 3), (7, 4)), 3: ((3, 3, 2), (4, 2, 2))}[gdim]
     mesh, ct, ft = two_blocks_mesh(comm, gdim, *cells, gap=GAP, height=HEIGHT)
     vertical = gdim - 1
-    delta = fem.Constant(mesh, PETSc.ScalarType(-DELTA))
+    delta = fem.Constant(mesh, PETSc.ScalarType(top_displacement))
     bcs = [(BOTTOM, vertical, 0.0), (TOP, vertical, delta)]
     bcs += [(SIDES, c, 0.0) for c in range(gdim - 1)]
     bcs += [(TOP, c, 0.0) for c in range(gdim - 1)]
     cfg = ContactConfig(**contact_kw)
     problem = ElasticContactProblem(
         mesh, ct, ft, {UPPER: (E_U, NU_U), FOUNDATION: (E_L, NU_L)}, bcs, cfg,
-        stiffness_kPa=E_U, degree=degree)
+        stiffness_kPa=E_U, degree=degree, tie_region=tie_region)
     info = problem.solve_step()
     return problem, info
 
@@ -72,6 +74,58 @@ def test_pressed_blocks_penalty_matches_series_springs_and_balances(gdim, degree
         assert np.all(data["paired"])
         assert np.allclose(data["gap"], -p / sc.K0, rtol=1e-8, atol=0)
     # with the partner tangent, Newton is exact on this piecewise-linear problem
+    assert info["converged"] and info["newton_its"] <= 3
+
+
+def series_compliance():
+    return HEIGHT / constrained_modulus(E_U, NU_U) + HEIGHT / constrained_modulus(E_L, NU_L)
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("gdim", [2, 3])
+def test_tied_blocks_pulled_apart_match_the_series_spring_with_the_tie(gdim):
+    """The adhesion's tie (contact.tie_zone): every contact point tied, the upper block
+    pulled up by DELTA. The flat faces are GAP apart everywhere, so the tie's rest gap is 0
+    and it pulls with T = K_tie g: the blocks and the tie are springs in series,
+        T = K_tie (GAP + DELTA) / (1 + K_tie C),   g = T / K_tie,   C = H/M_u + H/M_l,
+    the contact penalty idle (g > d_tol = 0). Exact for P1; Newton exact (the tie is
+    linear in g and its partner tangent is in the Jacobian)."""
+    k_tie = 2000.0
+    everywhere = lambda X: np.ones(len(X), bool)  # noqa: E731
+    problem, info = pressed_blocks(MPI.COMM_WORLD, gdim, 1, top_displacement=DELTA,
+                                   tie_region=everywhere, update="step",
+                                   tie_stiffness_kPa_per_cm=k_tie)
+    sc = problem.contact
+    stats = sc.stats()
+    tension = k_tie * (GAP + DELTA) / (1.0 + k_tie * series_compliance())
+    upper, lower = (np.array(f) for f in stats["contact_force"])
+    vertical = gdim - 1
+    assert stats["tied_points"] == stats["paired_points"] > 0
+    assert upper[vertical] == pytest.approx(-tension, rel=1e-9)   # pulls the upper block down
+    assert np.allclose(upper + lower, 0.0, atol=1e-9 * tension)
+    assert np.allclose(problem.reaction(TOP) + upper, 0.0, atol=1e-9 * tension)
+    for s in (0, 1):
+        data = sc.surface_data(s)
+        assert np.allclose(data["gap"], tension / k_tie, rtol=1e-8, atol=0)
+        assert np.all(data["pressure"] == 0.0)     # the penalty's part: no compression
+    assert info["converged"] and info["newton_its"] <= 3
+
+
+@pytest.mark.mpi
+def test_tied_blocks_pressed_add_the_tie_to_the_penalty():
+    """Pressed by DELTA, tied everywhere: below the tie's rest gap 0 the tie and the penalty
+    act together, p = (K0 + K_tie)(-g), so the series solution has 1 / (K0 + K_tie) in
+    place of 1 / K0; the recorded contact pressure is the penalty's part K0 (-g)."""
+    k_tie = 2000.0
+    problem, info = pressed_blocks(MPI.COMM_WORLD, 2, 1, tie_region=lambda X: np.ones(len(X), bool),
+                                   update="step", tie_stiffness_kPa_per_cm=k_tie)
+    sc = problem.contact
+    p = (DELTA - GAP) / (series_compliance() + 1.0 / (sc.K0 + k_tie))
+    assert sc.stats()["contact_force"][0][1] == pytest.approx(p, rel=1e-9)
+    for s in (0, 1):
+        data = sc.surface_data(s)
+        assert np.allclose(data["gap"], -p / (sc.K0 + k_tie), rtol=1e-8, atol=0)
+        assert np.allclose(data["pressure"], sc.K0 * p / (sc.K0 + k_tie), rtol=1e-8, atol=0)
     assert info["converged"] and info["newton_its"] <= 3
 
 

@@ -273,6 +273,14 @@ def validate(cfg: Config) -> None:
                 or not 0 <= value <= MAX_DIFFUSIVITY_FACTOR):   # NaN fails this too
             raise ConfigError(f"ep.diffusivity_factor.{key}: must be a number in "
                               f"[0, {MAX_DIFFUSIVITY_FACTOR:g}], got {value!r}")
+    tie = cfg.contact.tie_zone
+    if tie and "contact" in cfg.scene.physics and cfg.contact.enabled:
+        if not any(zone.kind == tie for zone in cfg.geometry.zones):
+            raise ConfigError(f"contact.tie_zone: {tie!r} names no zone of geometry.zones "
+                              "(the tie would hold nothing)")
+        if cfg.contact.tie_stiffness_kPa_per_cm <= 0:
+            raise ConfigError("contact.tie_stiffness_kPa_per_cm: must be > 0 with "
+                              f"contact.tie_zone = {tie!r}")
     _validate_time(cfg)
     if len(cfg.output.delay_s_cm) != 2:
         raise ConfigError("output.delay_s_cm: expected two arc lengths")

@@ -138,6 +138,14 @@ class SelfContact:
         self.tangent.set_pairing(Pairing.empty(self.gdim))
         self.penalty.forward()
 
+    def tie(self, tied_nodes: np.ndarray) -> None:
+        """Bind the contact points among the flagged local nodes of V (bool per node, ghosts
+        included) to their partners of the reference configuration with the springs K_tie
+        of ``cfg`` (:meth:`Penalty.tie`); searches at u = 0 first; before the forms are
+        built. Collective."""
+        self.update(fem.Function(self.V))
+        self.penalty.tie(tied_nodes)
+
     def refresh_partners(self, displacement: fem.Function) -> None:
         """Move the partner points with the displacement, y = P (X + u), keeping the pairing
         (partner facets, weights, normals) of the last update: what makes the residual
@@ -311,6 +319,7 @@ class ContactPairs:
             "max_pressure_kPa": max(s["max_pressure_kPa"] for s in each.values()),
             "paired_points": sum(s["paired_points"] for s in each.values()),
             "active_points": sum(s["active_points"] for s in each.values()),
+            "tied_points": sum(s["tied_points"] for s in each.values()),
             "h_cm": min(s["h_cm"] for s in each.values()),
             "pairs": each})
         return stats

@@ -38,13 +38,16 @@ class ElasticContactProblem:
 
     ``materials``: {cell_tag: (E_kPa, nu)}; ``dirichlet``: [(facet_tag, component or None,
     value)], value a float or fem.Constant (component None: all components, value a float);
-    the contact is :class:`SelfContact` with ``contact_cfg`` (``timer`` goes to it). One load
-    step is solved by :meth:`solve_step`."""
+    the contact is :class:`SelfContact` with ``contact_cfg`` (``timer`` goes to it);
+    ``tie_region(X) -> bool`` (X: node coordinates, (n, gdim)) ties the contact points it
+    flags (:meth:`SelfContact.tie`, K_tie from ``contact_cfg``). One load step is solved by
+    :meth:`solve_step`."""
 
     def __init__(self, mesh, cell_tags, facet_tags, materials: dict, dirichlet: list,
                  contact_cfg: ContactConfig, stiffness_kPa: float, degree: int = 1,
                  prefix: str = "hertz_", surface_tags=(CONTACT_1, CONTACT_2),
-                 cell_size_cm=None, petsc_options: dict | None = None, timer=None):
+                 cell_size_cm=None, petsc_options: dict | None = None, timer=None,
+                 tie_region=None):
         self.mesh, self.comm, self.facet_tags = mesh, mesh.comm, facet_tags
         self.gdim = gdim = mesh.geometry.dim
         self.contact_cfg = contact_cfg
@@ -55,6 +58,8 @@ class ElasticContactProblem:
 
         self.contact = SelfContact(mesh, facet_tags, surface_tags, V, contact_cfg,
                                    stiffness_kPa, cell_size_cm, timer=timer)
+        if tie_region is not None:
+            self.contact.tie(tie_region(V.tabulate_dof_coordinates()[:, :gdim]))
         v = ufl.TestFunction(V)
         eps = lambda w: ufl.sym(ufl.grad(w))  # noqa: E731
         sigma = 2 * self.mu * eps(self.u) + self.lam * ufl.tr(eps(self.u)) * ufl.Identity(gdim)
