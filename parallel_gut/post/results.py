@@ -238,7 +238,7 @@ def _findings(runs: dict) -> list[str]:
         "Where this differs from the paper: the springs reduce the displacement more than in the "
         "paper (ratio above; docs/model.md, 'Calibration', shows by a sweep that no choice of "
         "the free parameters meets both of the paper's peaks); the hernia ring, the abdominal "
-        "springs, the adhesion's bound configuration and the non-contractile scar band and "
+        "springs, the adhesion's tie between the facing walls and the non-contractile scar band and "
         "strangulated zone are our modelling of mechanisms the paper names but does not "
         "specify (docs/model.md); the rest of the differences come from the inputs: "
         "the geometry (an Ω-shaped tube of our own "
