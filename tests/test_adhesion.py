@@ -83,6 +83,34 @@ def _run_contracting_limb(tmp_path, name, adhesion: bool):
     return summary, _facing_distance(summary, last)
 
 
+@pytest.mark.mpi(min_size=2)
+def test_adhesion_tie_one_and_two_ranks_agree():
+    """The adhesion scene's mechanics, limb A contracting in y = 2-6 cm against the tied
+    band, solved once on one rank and on two: the tied and pressed point counts, the band's
+    largest contact pressure and the facing mid-wall displacement agree (the reference
+    pairing that sets the tie is gathered, so the partition may change only round-off)."""
+    sets = ["scene.physics=['mechanics','contact']", "mechanics.prescribed.s_start_cm=2.0",
+            "mechanics.prescribed.s_end_cm=6.0", "mechanics.prescribed.amplitude=1.0",
+            "mechanics.prescribed.ramp_time_s=1.0", "output.fields=false"]
+    out = {}
+    for name, comm in (("serial", MPI.COMM_SELF), ("parallel", MPI.COMM_WORLD)):
+        cfg = config.load("adhesion", sets)
+        sim = simulation.build(cfg, comm)
+        sim.mechanics.set_prescribed_activation(1.0)
+        sim.mechanics.solve()
+        stats = sim.contact.stats()
+        facing = np.array([next(p.point_cm for p in cfg.output.probes if p.name == "facing_A")])
+        probes = PointProbes(sim.domain.mesh, facing, ["facing_A"])
+        sim.mechanics.update_outputs()
+        out[name] = (stats["tied_points"], stats["active_points"], stats["max_pressure_kPa"],
+                     probes.evaluate(sim.mechanics.displacement_out)[0])
+    (t1, a1, p1, u1), (t2, a2, p2, u2) = out["serial"], out["parallel"]
+    assert t1 == t2 and t1 > 20 and a1 == a2
+    assert p2 == pytest.approx(p1, rel=1e-6)
+    assert np.linalg.norm(u1) > 1e-3
+    assert np.allclose(u1, u2, rtol=1e-6, atol=1e-8)
+
+
 @pytest.mark.mpi
 def test_adhesion_band_stays_in_contact_while_healthy_walls_separate(tmp_path):
     """Limb A contracts in y = 2-6 cm. Without adhesion its facing wall pulls away from limb

@@ -71,3 +71,21 @@ def test_centreline_frame_and_arc_length():
     # theta = pi/2 points from each limb at the other
     a = line.locate(np.array([[-1.3 + 0.5, 4.0, 0.0], [1.3 - 0.5, 4.0, 0.0]]))
     assert np.allclose(a["theta"], np.pi / 2) and np.allclose(a["r"], 0.5)
+
+
+def test_a_zone_claims_the_nodes_on_its_ends_whatever_their_round_off():
+    """The mesh has node layers on the zone ends, and their coordinates differ in the last
+    bits between partitions (y = 5.0 on one rank count, 5.000000000000001 on another, seen
+    on the adhesion band): a node's zone, which sets its contractility and whether it is
+    tied, must not follow them. Both ends, perturbed by a few ulps either way, are in the
+    zone; a point 1e-6 cm outside is not."""
+    from parallel_gut.mesh.domain import Domain
+    cfg = GeometryConfig(tube=TUBE, zones=[Zone("adhesion", 0.0, 1.0, limb="A", y_start_cm=3.0,
+                                                y_end_cm=5.0, facing=True)])
+    line = centreline.u_tube(TUBE.limb_length_cm, TUBE.limb_spacing_cm, TUBE.bend_radius_cm)
+    domain = Domain(None, None, None, line, "u-tube", cfg)
+    for end in (3.0, 5.0):
+        ulps = end + np.array([-4, -1, 0, 1, 4]) * np.spacing(end)
+        assert np.all(domain.zone_of_s(ulps) == tags.ZONE_ID["adhesion"]), end
+    outside = np.array([3.0 - 1e-6, 5.0 + 1e-6])
+    assert np.all(domain.zone_of_s(outside) == tags.ZONE_ID["healthy"])

@@ -9,6 +9,10 @@ from parallel_gut.config import GeometryConfig
 from parallel_gut.mesh.centreline import Centreline
 from parallel_gut.mesh.tags import ZONE_ID
 
+#: how far past its ends a zone still claims a node [cm]; far below any mesh size, far above
+#: the round-off of coordinates (1e-15 cm)
+ZONE_END_TOLERANCE_CM = 1e-9
+
 
 class GeometryError(RuntimeError):
     """The geometry could not be built (bad dimensions, gmsh failure, unreadable cache)."""
@@ -49,8 +53,12 @@ class Domain:
         return self.mesh.comm
 
     def zone_of_s(self, s: np.ndarray) -> np.ndarray:
-        """Zone id of arc lengths ``s`` from the configured zones (later zones win)."""
+        """Zone id of arc lengths ``s`` from the configured zones (later zones win). A zone's
+        ends belong to it within ``ZONE_END_TOLERANCE_CM``: the mesh has node layers on them,
+        whose coordinates (and so s) differ in the last bits with the partition, and a node's
+        zone (its contractility, a tie) must not."""
         zone = np.full(np.shape(s), ZONE_ID["healthy"], dtype=np.int32)
+        tol = ZONE_END_TOLERANCE_CM
         for kind, s0, s1 in zone_intervals(self.config.zones, self.centreline):
-            zone[(s >= s0) & (s <= s1)] = ZONE_ID[kind]
+            zone[(s >= s0 - tol) & (s <= s1 + tol)] = ZONE_ID[kind]
         return zone
