@@ -93,9 +93,8 @@ def _self_contact(cfg: Config, domain, spaces, timer):
                         timer=timer)
     if cfg.contact.tie_zone:        # the adhesion binding the facing walls to each other
         from parallel_gut.mesh.tags import ZONE_ID
-        X = spaces.displacement_space.tabulate_dof_coordinates()
-        s = domain.centreline.locate(X)["s"]
-        walls.tie(domain.zone_of_s(s) == ZONE_ID[cfg.contact.tie_zone])
+        nodes = spaces.displacement_space.tabulate_dof_coordinates()
+        walls.tie(domain.zone_of_points(nodes) == ZONE_ID[cfg.contact.tie_zone])
     ring = cfg.mechanics.constriction
     if not (ring.enabled and ring.lumen_contact):
         return walls

@@ -422,13 +422,15 @@ class ContactConfig:
                             choices=("current", "reference"))
     max_pairing_iterations: int = _f(20, "update = 'step': most search + solve rounds per "
                                      "load step", min=1, max=1000)
-    tie_zone: str = _f("", "zone whose contact points are tied to their partners: wall-to-"
-                       "wall springs of stiffness tie_stiffness_kPa_per_cm and rest length 0 "
-                       "along the partner normal pull them together, the penalty keeps them "
-                       "d_tol apart (an adhesion that binds the walls to each other, not to "
-                       "the ground; docs/model.md); '' = none", choices=("",) + ZONE_KINDS[1:])
-    tie_stiffness_kPa_per_cm: float = _f(0.0, "K_tie of tie_zone: tension -K_tie g per unit "
-                                         "area at gap g [kPa/cm]", min=0.0, max=1e9)
+    tie_zone: str = _f("", "zone whose contact points (those paired at rest, at gap g_ref) are "
+                       "tied to their partners: wall-to-wall springs along the partner normal "
+                       "with rest gap g_ref - min g_ref draw the walls into touch where they "
+                       "are closest and hold them there (an adhesion that binds the walls to "
+                       "each other, not to the ground; docs/contact.md); '' = none",
+                       choices=("",) + ZONE_KINDS[1:])
+    tie_stiffness_kPa_per_cm: float = _f(0.0, "K_tie of tie_zone: traction -K_tie (g - g_rest) "
+                                         "per unit area at gap g [kPa/cm]; keep it below the "
+                                         "penalty K0", min=0.0, max=1e9)
     pairing_tolerance_cm: float = _f(0.0, "not used: the pairing rounds are judged by the "
                                      "residual test alone (contact/loop.py); still accepted "
                                      "(and range-checked) so that existing files load, its "

@@ -62,3 +62,10 @@ class Domain:
         for kind, s0, s1 in zone_intervals(self.config.zones, self.centreline):
             zone[(s >= s0 - tol) & (s <= s1 + tol)] = ZONE_ID[kind]
         return zone
+
+    def zone_of_points(self, X: np.ndarray) -> np.ndarray:
+        """Zone ids of reference points ``X`` (N, 3), by the arc length of their foot point."""
+        X = np.asarray(X, float).reshape(-1, 3)
+        if len(X) == 0:
+            return np.zeros(0, dtype=np.int32)
+        return self.zone_of_s(self.centreline.locate(X)["s"])

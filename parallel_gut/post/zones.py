@@ -30,14 +30,6 @@ from parallel_gut.mesh.tags import ZONE_ID
 ZONE_NAMES = {v: k for k, v in ZONE_ID.items()}
 
 
-def zone_of_points(domain, X: np.ndarray) -> np.ndarray:
-    """Zone ids of reference points ``X`` (N, 3), by the arc length of their foot point."""
-    X = np.asarray(X, float).reshape(-1, 3)
-    if len(X) == 0:
-        return np.zeros(0, dtype=np.int32)
-    return domain.zone_of_s(domain.centreline.locate(X)["s"])
-
-
 def zones_present(domain) -> list[int]:
     """The zone ids with cells anywhere (collective)."""
     tags = domain.cell_tags
@@ -74,7 +66,7 @@ class ZoneResults:
         if mechanics is not None:
             V = mechanics.displacement.function_space
             n_owned = V.dofmap.index_map.size_local
-            self._node_zone = zone_of_points(domain, V.tabulate_dof_coordinates()[:n_owned])
+            self._node_zone = domain.zone_of_points(V.tabulate_dof_coordinates()[:n_owned])
 
     def record(self, coupled: bool) -> None:
         """Sample the current state (an output time); ``coupled``: a mechanics solve has
@@ -96,7 +88,7 @@ class ZoneResults:
         for key, data in self._contact_points():
             zone = self._point_zone.get(key)
             if zone is None:
-                zone = self._point_zone[key] = zone_of_points(self.domain, data["X"])
+                zone = self._point_zone[key] = self.domain.zone_of_points(data["X"])
             pressed = data["pressure"] > 0.0
             np.add.at(sums, zone[pressed], data["pressure"][pressed])
             np.add.at(counts, zone[pressed], 1)
@@ -132,7 +124,7 @@ class ZoneResults:
         first = np.full(len(self.peak_u), np.inf)
         if activation_times is not None:
             n_owned = len(activation_times)
-            zone = zone_of_points(self.domain, ep_space.tabulate_dof_coordinates()[:n_owned])
+            zone = self.domain.zone_of_points(ep_space.tabulate_dof_coordinates()[:n_owned])
             ok = np.isfinite(activation_times)
             np.minimum.at(first, zone[ok], activation_times[ok])
             glob = np.empty_like(first)
