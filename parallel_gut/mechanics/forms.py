@@ -56,14 +56,8 @@ def measures(mesh, facet_tags, cfg: MechanicsConfig) -> tuple[ufl.Measure, ufl.M
 
 
 def active_strain(gamma_l, gamma_c, frame, isochoric: bool):
-    """(F_a^-1, J_a) for the nodal strains: gamma_n = 1 / ((1 + gamma_l)(1 + gamma_c)) - 1
-    (det F_a = 1) when ``isochoric``, else gamma_n = 0."""
-    if isochoric:
-        gammas = (gamma_l, gamma_c, 1.0 / ((1.0 + gamma_l) * (1.0 + gamma_c)) - 1.0)
-        Ja = 1.0
-    else:
-        gammas = (gamma_l, gamma_c, 0.0)
-        Ja = kin.active_volume_ratio(gammas)
+    """(F_a^-1, J_a) for the nodal strains (:func:`kinematics.active_strains`)."""
+    gammas, Ja = kin.active_strains(gamma_l, gamma_c, isochoric)
     return kin.inverse_active_deformation_gradient(frame, gammas), Ja
 
 

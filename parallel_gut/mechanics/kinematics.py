@@ -45,6 +45,16 @@ def active_volume_ratio(gammas):
     return Ja
 
 
+def active_strains(gamma_l, gamma_c, isochoric: bool):
+    """(gammas, J_a) of the active strain along (l, c, n) from the two active ones (UFL
+    expressions or arrays): gamma_n = 1 / ((1 + gamma_l)(1 + gamma_c)) - 1, so J_a = 1, when
+    ``isochoric``, else gamma_n = 0 and J_a = (1 + gamma_l)(1 + gamma_c)."""
+    if isochoric:
+        return (gamma_l, gamma_c, 1.0 / ((1.0 + gamma_l) * (1.0 + gamma_c)) - 1.0), 1.0
+    gammas = (gamma_l, gamma_c, 0.0)
+    return gammas, active_volume_ratio(gammas)
+
+
 def elastic_deformation_gradient(F, Fa_inv):
     """F_e = F F_a^-1."""
     return F * Fa_inv

@@ -33,8 +33,7 @@ def paper_pressure_at(probes, mechanics) -> np.ndarray:
     """p_paper at the points of ``probes`` (io.probes.PointProbes), (N, 1); collective."""
     p = probes.evaluate(mechanics.pressure_out)
     mu = probes.evaluate(mechanics.material.mu)
-    if mechanics.cfg.activation.isochoric:
-        return paper_pressure(p, mu)
-    gammas = (probes.evaluate(mechanics.activation.gamma_l),
-              probes.evaluate(mechanics.activation.gamma_c), 0.0)
-    return paper_pressure(p, mu, kin.active_volume_ratio(gammas))
+    _, Ja = kin.active_strains(probes.evaluate(mechanics.activation.gamma_l),
+                               probes.evaluate(mechanics.activation.gamma_c),
+                               mechanics.cfg.activation.isochoric)
+    return paper_pressure(p, mu, Ja)
