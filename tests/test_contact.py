@@ -77,6 +77,19 @@ def test_pressed_blocks_penalty_matches_series_springs_and_balances(gdim, degree
     assert info["converged"] and info["newton_its"] <= 3
 
 
+def test_a_fixed_penalty_length_gives_its_K0_on_any_mesh():
+    """K0 = E / L from ``penalty_length_cm`` whatever the facet size, so that a mesh ladder
+    solves one penalised problem: the pressed blocks' pressure is the series springs' with
+    that K0 (and not with the facet size's, 4x softer here)."""
+    length = 0.05
+    problem, info = pressed_blocks(MPI.COMM_SELF, 2, 1, update="step",
+                                   penalty_length_cm=length)
+    upper, _ = (np.array(f) for f in problem.contact.stats()["contact_force"])
+    assert problem.contact.h > 3 * length
+    assert upper[1] == pytest.approx(series_pressure(E_U / length), rel=1e-9)
+    assert upper[1] != pytest.approx(series_pressure(E_U / problem.contact.h), rel=1e-3)
+
+
 def series_compliance():
     return HEIGHT / constrained_modulus(E_U, NU_U) + HEIGHT / constrained_modulus(E_L, NU_L)
 

@@ -386,10 +386,16 @@ class MechanicsConfig:
 class ContactConfig:
     enabled: bool = _f(True, "penalty self-contact between the contact surfaces")
     penalty_scale: float = _f(1.0, "K0 = penalty_scale * E / h when penalty_kPa_per_cm = 0 "
-                              "(E: the solid's stiffness, h: contact facet size) [-]",
+                              "(E: the solid's stiffness, h: penalty_length_cm or the "
+                              "contact facet size) [-]",
                               min=0.0, min_open=True, max=1e6)
     penalty_kPa_per_cm: float = _f(0.0, "penalty stiffness K0 (traction per unit gap) "
                                    "[kPa/cm]; 0 = automatic from penalty_scale", min=0.0, max=1e9)
+    penalty_length_cm: float = _f(0.0, "the h of the automatic K0 = penalty_scale E / h: "
+                                  "a fixed length makes K0, and so the penalised problem, "
+                                  "the same on every mesh (a convergence ladder needs "
+                                  "that); 0 = the mesh's mean contact facet size [cm]",
+                                  min=0.0, max=100.0)
     d_tol_cm: float = _f(0.0, "gap below which the penalty acts: traction "
                          "K0 <d_tol - g>_+ [cm]", min=0.0, max=10.0)
     search_radius_cm: float = _f(0.0, "partners farther than this are not searched for "

@@ -43,7 +43,8 @@ class Penalty:
     :class:`~parallel_gut.contact.surface.ContactSurface`.
 
     Parameters from ``cfg`` (ContactConfig): K0 = penalty_kPa_per_cm, or penalty_scale
-    ``stiffness_kPa`` / h with h = ``cell_size_cm`` (default: the mean contact facet size);
+    ``stiffness_kPa`` / L with L = penalty_length_cm, else h = ``cell_size_cm`` (default:
+    the mean contact facet size);
     the search radius R (default d_tol + 2 h) and the AL tolerance (default 1 % of h)."""
 
     def __init__(self, surface, cfg, stiffness_kPa: float, cell_size_cm: float | None = None):
@@ -51,7 +52,10 @@ class Penalty:
         mesh, V = surface.mesh, surface.V
         self.comm, self.gdim = surface.comm, surface.gdim
         self.h = float(cell_size_cm) if cell_size_cm else surface.h_mean
-        self.K0 = cfg.penalty_kPa_per_cm or cfg.penalty_scale * float(stiffness_kPa) / self.h
+        # the penalty's length is a model choice (it sets the penalised problem), the facet
+        # size h a numerical one (search radius, AL tolerance)
+        length = cfg.penalty_length_cm or self.h
+        self.K0 = cfg.penalty_kPa_per_cm or cfg.penalty_scale * float(stiffness_kPa) / length
         self.d_tol = cfg.d_tol_cm
         self.radius = cfg.search_radius_cm or (cfg.d_tol_cm + 2.0 * self.h)
         self.al_tolerance = cfg.al_tolerance_cm or 0.01 * self.h
