@@ -40,7 +40,7 @@ run: setup
 test: setup test-serial test-mpi
 
 test-serial: setup
-	$(PY) -m pytest -q --with-mpi tests
+	$(PY) -m pytest -q --durations=15 --with-mpi tests
 
 test-mpi: setup
 	timeout 1500 $(MPIRUN) $(PY) -m pytest -q --with-mpi -m mpi tests

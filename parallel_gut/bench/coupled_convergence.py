@@ -2,7 +2,10 @@
 
 The healthy scene (``mesentery``: EP + active mechanics + springs + self-contact) on a ladder
 of mesh sizes from the coarse default down to the finest that fits, plus levels of the EP
-step and of ``coupling.mechanics_every`` at the middle mesh. For every run the quantities a
+step, of ``coupling.mechanics_every`` and of the penalty stiffness at the middle mesh, and
+the coarse default as shipped. Every level but the last two solves one penalised problem:
+K0 = E / ``PENALTY_LENGTH_CM`` on every mesh (the scenes' default, K0 = E / h, would change
+the problem with the mesh, and the contact figures with it). For every run the quantities a
 user reads off the scene -- peak |u|, |u|(t) at the paper's probes, the smallest gap, the
 peak contact pressure, the contact force (its peak, and its history as a relative L2 over
 the window: integrals of the pressure, where the gap and pressure are pointwise extremes),
@@ -37,6 +40,17 @@ MESHES = (0.35, 0.25, 0.2, 0.15)
 TIME_LEVELS = ({"dt_s": 0.2, "mechanics_every": 5}, {"dt_s": 0.05, "mechanics_every": 20},
                {"dt_s": 0.1, "mechanics_every": 5}, {"dt_s": 0.1, "mechanics_every": 20})
 OUTPUT_INTERVAL_S = 1.0
+#: the length L of the penalty K0 = E / L, the same on every level: with the mesh's own facet
+#: size the ladder would compare different penalised problems (K0 60-138 kPa/cm over the
+#: meshes), and the contact figures follow K0. 0.14665 cm is the medium preset's
+#: (scenes/mesentery.toml: its mesh's mean contact facet size), so the medium preset solves
+#: the ladder's problem.
+PENALTY_LENGTH_CM = 0.14665
+#: the penalty level at the middle mesh: K0 doubled -- how much the contact figures depend
+#: on the penalty itself (a model choice, not a discretisation error)
+PENALTY_LEVEL_CM = PENALTY_LENGTH_CM / 2
+#: the coarse default as shipped: its own facet size as L (K0 60 kPa/cm), 0 = automatic
+COARSE_AS_SHIPPED = (MESHES[0], 0.1, 10, 0.0)
 PROBES = ("paper_1", "paper_2")
 QOIS = ("peak_displacement", "probe_displacement_l2", "smallest_gap", "peak_contact_pressure",
         "peak_contact_force", "contact_force_l2", "first_activation", "wave_delay",
@@ -50,20 +64,21 @@ SCALARS = ("peak_displacement", "smallest_gap", "peak_contact_pressure", "peak_c
 WINDOW_S = 11.0
 
 
-def _sets(h: float, dt: float, every: int, extra=()) -> list[str]:
+def _sets(h: float, dt: float, every: int, length: float, extra=()) -> list[str]:
     warmup = config.load(SCENE, []).warmup.duration_s
     interval = max(OUTPUT_INTERVAL_S, every * dt)
     return [f"time.end_time_s={warmup + WINDOW_S:g}", f"geometry.tube.mesh_size_cm={h:g}",
             f"time.output_interval_s={interval:g}",
             f"geometry.tube.contact_mesh_size_cm={round(CONTACT_RATIO * h, 3):g}",
             f"ep.dt_s={dt:g}", f"coupling.mechanics_every={every}", "output.fields=false",
-            *extra]
+            f"contact.penalty_length_cm={length:g}", *extra]   # 0: the facet size
 
 
-def _run(h, dt, every, comm, extra=()) -> Path:
-    folder = WORK / f"h{h:g}-dt{dt:g}-every{every}{'-quick' if extra else ''}"
+def _run(h, dt, every, length, comm, extra=()) -> Path:
+    folder = WORK / f"h{h:g}-dt{dt:g}-every{every}-L{length:g}{'-quick' if extra else ''}"
     if not (folder / "summary.json").exists():
-        simulation.run_scene(config.load(SCENE, _sets(h, dt, every, extra)), folder, comm)
+        simulation.run_scene(config.load(SCENE, _sets(h, dt, every, length, extra)), folder,
+                             comm)
     return folder
 
 
@@ -98,7 +113,8 @@ def quantities(folder: Path) -> dict:
             "wall_s": summary["phases"]["total"]["wall_s"],
             "peak_rss_MiB": summary["memory"]["peak_rss_per_rank_MiB"],
             "window_s": summary["time_window_s"],
-            "newton_its": res.get("mechanics", {}).get("newton_its")}
+            "newton_its": res.get("mechanics", {}).get("newton_its"),
+            "K0": res.get("contact", {}).get("K0_kPa_per_cm")}
 
 
 def _rel(a, b) -> float | None:
@@ -160,22 +176,31 @@ def run(out_dir, comm, quick: bool = False) -> dict:
     out = prepare(out_dir, comm)
     extra = ("warmup.duration_s=20", "time.end_time_s=24") if quick else ()
     meshes = (0.5, 0.4) if quick else MESHES
-    levels = [(h, 0.1, 10) for h in meshes]
+    L = PENALTY_LENGTH_CM
+    levels = [(h, 0.1, 10, L) for h in meshes]
     middle = meshes[len(meshes) // 2] if not quick else meshes[0]
-    levels += [] if quick else [(middle, t["dt_s"], t["mechanics_every"]) for t in TIME_LEVELS]
+    if not quick:
+        levels += [(middle, t["dt_s"], t["mechanics_every"], L) for t in TIME_LEVELS]
+        levels += [(middle, 0.1, 10, PENALTY_LEVEL_CM), COARSE_AS_SHIPPED]
     q = {}
-    for h, dt, every in levels:
-        q[(h, dt, every)] = quantities(_run(h, dt, every, comm, extra))
+    for level in levels:
+        q[level] = v = quantities(_run(*level, comm, extra))
         if comm.rank == 0:
-            print(f"bench coupled-convergence: h = {h:g} cm, dt = {dt:g} s, every {every}: "
-                  f"peak |u| {q[(h, dt, every)]['peak_displacement']:.4f} cm, wall "
-                  f"{q[(h, dt, every)]['wall_s']:.0f} s", flush=True)
-    finest = q[(meshes[-1], 0.1, 10)]
+            h, dt, every, length = level
+            print(f"bench coupled-convergence: h = {h:g} cm, dt = {dt:g} s, every {every}, "
+                  f"L = {length:g} cm: peak |u| {v['peak_displacement']:.4f} cm, wall "
+                  f"{v['wall_s']:.0f} s", flush=True)
+    finest = q[(meshes[-1], 0.1, 10, L)]
     runs = []
-    for (h, dt, every), v in q.items():
-        ref = finest if (dt, every) == (0.1, 10) else q[(middle, 0.1, 10)]
+    for (h, dt, every, length), v in q.items():
+        # the mesh levels and the coarse preset as shipped against the finest mesh, the
+        # time and penalty levels against the middle mesh they vary
+        against_finest = (dt, every) == (0.1, 10) and length in (L, 0.0)
+        ref = finest if against_finest else q[(middle, 0.1, 10, L)]
         runs.append({"mesh_size_cm": h, "dt_s": dt, "mechanics_every": every,
-                     "reference": "finest mesh" if ref is finest else f"h = {middle:g}, dt 0.1, every 10",
+                     "penalty_length_cm": length, "K0_kPa_per_cm": v["K0"],
+                     "reference": "finest mesh" if ref is finest else
+                     f"h = {middle:g}, dt 0.1, every 10, L {L:g}",
                      "dofs": v["dofs"], "wall_s": v["wall_s"], "peak_rss_MiB": v["peak_rss_MiB"],
                      "newton_its": v["newton_its"],
                      "values": {k: v[k] for k in SCALARS},
@@ -184,13 +209,15 @@ def run(out_dir, comm, quick: bool = False) -> dict:
     if len(meshes) >= 3:
         ratio = meshes[-2] / meshes[-1]
         for key in SCALARS:
-            vals = [q[(h, 0.1, 10)][key] for h in meshes[-3:]]
+            vals = [q[(h, 0.1, 10, L)][key] for h in meshes[-3:]]
             if all(v is not None for v in vals):
                 rich[key] = richardson(vals, ratio)
     data = {"scene": SCENE, "window_s": finest["window_s"], "meshes_cm": list(meshes),
-            "qois": list(QOIS), "runs": runs, "richardson": rich,
-            "note": "errors relative to the finest mesh (time levels: to the middle mesh at "
-                    "dt 0.1 s, every 10); wall times are of this machine (2 cores, 2 ranks)"}
+            "penalty_length_cm": L, "qois": list(QOIS), "runs": runs, "richardson": rich,
+            "note": "every level solves the same penalised problem (K0 = E / penalty_length_cm); "
+                    "errors relative to the finest mesh (time and penalty levels: to the "
+                    "middle mesh at dt 0.1 s, every 10); wall times are of this machine "
+                    "(2 cores, 2 ranks)"}
     return save(out, "coupled-convergence", data, comm,
                 _figure(runs) if comm.rank == 0 else None)
 
@@ -198,16 +225,26 @@ def run(out_dir, comm, quick: bool = False) -> dict:
 def _figure(runs):
     plt = pyplot()
     fig, axes = plt.subplots(2, 5, figsize=(19, 7), sharex=True)
+
+    def kind_of(r):
+        if r["penalty_length_cm"] == 0.0:
+            return "coarse preset"
+        if r["penalty_length_cm"] != PENALTY_LENGTH_CM:
+            return "penalty"
+        return "mesh" if (r["dt_s"], r["mechanics_every"]) == (0.1, 10) else "time"
+
     for ax, key in zip(axes.ravel(), QOIS):
-        for kind, marker in (("mesh", "o-"), ("time", "s")):
+        for kind, marker in (("mesh", "o-"), ("time", "s"), ("penalty", "^"),
+                             ("coarse preset", "D")):
             sel = [r for r in runs if r["errors"] and r["errors"].get(key) is not None
-                   and ((r["dt_s"], r["mechanics_every"]) == (0.1, 10)) == (kind == "mesh")]
+                   and kind_of(r) == kind]
             if sel:
                 ax.loglog([r["wall_s"] for r in sel], [max(r["errors"][key], 1e-6) for r in sel],
                           marker, label=kind)
                 for r in sel:
                     ax.annotate(f"{r['mesh_size_cm']:g}" if kind == "mesh" else
-                                f"dt {r['dt_s']:g}/{r['mechanics_every']}",
+                                f"dt {r['dt_s']:g}/{r['mechanics_every']}" if kind == "time"
+                                else "2 K0" if kind == "penalty" else "coarse",
                                 (r["wall_s"], max(r["errors"][key], 1e-6)), fontsize=6,
                                 textcoords="offset points", xytext=(3, 3))
         ax.axhline(0.05, color="grey", ls=":", lw=0.8)

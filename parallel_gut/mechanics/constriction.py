@@ -125,8 +125,10 @@ def lumen_contact(domain, spaces, contact_cfg, cfg: ConstrictionConfig, stiffnes
     """The inner-wall contact pair of the strangulation zone (a SelfContact between
     LUMEN_HALF_1 and LUMEN_HALF_2 of a domain from :func:`with_lumen_halves`)."""
     from parallel_gut.contact import SelfContact
+    # its own K0 = lumen_penalty_scale E / h of the lumen facets: the walls' penalty length
+    # is the walls' (their facets are finer)
     lumen_cfg = dataclasses.replace(contact_cfg, penalty_scale=cfg.lumen_penalty_scale,
-                                    penalty_kPa_per_cm=0.0,
+                                    penalty_kPa_per_cm=0.0, penalty_length_cm=0.0,
                                     reference_exclusion_cm=cfg.lumen_reference_exclusion_cm)
     return SelfContact(domain.mesh, domain.facet_tags, (LUMEN_HALF_1, LUMEN_HALF_2),
                        spaces.displacement_space, lumen_cfg, stiffness_kPa=stiffness_kPa,
