@@ -51,6 +51,37 @@ def test_adhesion_bands_face_each_other(spacing_cm):
     assert c_a[0] < 0 < c_b[0]
 
 
+def _tied_rest_gaps(sets):
+    """Rest gaps [cm] of the adhesion scene's tied contact points (gathered), and the
+    contact facet size, for the scene with ``sets`` (mechanics and contact only)."""
+    cfg = config.load("adhesion", ['scene.physics=["mechanics","contact"]', *sets])
+    sim = simulation.build(cfg, MPI.COMM_WORLD)
+    penalty = sim.contact.penalty
+    owned = penalty.Q.dofmap.index_map.size_local
+    tied = penalty.tied.x.array[:owned] > 0.5
+    gaps = np.concatenate(MPI.COMM_WORLD.allgather(penalty.gap.x.array[:owned][tied]))
+    return gaps, penalty.h
+
+
+@pytest.mark.mpi
+def test_the_tied_strip_is_the_same_on_two_meshes():
+    """The tie bridges the band's walls where they are within tie_gap_cm at rest, on any
+    mesh: the widest tied rest gap, and the median, agree on the coarse mesh and on a finer
+    one, and none exceeds tie_gap_cm. (Left to the search radius d_tol + 2 h, the strip
+    narrowed with the mesh: rest gaps up to 0.42 cm at coarse, 0.30 cm at medium.)"""
+    coarse, h_coarse = _tied_rest_gaps([])
+    fine, h_fine = _tied_rest_gaps(["geometry.tube.mesh_size_cm=0.25",
+                                    "geometry.tube.contact_mesh_size_cm=0.15"])
+    tie_gap = config.load("adhesion", []).contact.tie_gap_cm
+    assert h_fine < 0.7 * h_coarse
+    assert 0.02 + 2 * h_fine < 0.9 * fine.max()     # beyond the mesh's own search radius
+    assert max(coarse.max(), fine.max()) <= tie_gap
+    # (the strip's edge is where the walls' normals stop opposing; 0.42 and 0.40 cm here,
+    # 0.32 cm on the finer mesh before the tie had its own width)
+    assert fine.max() == pytest.approx(coarse.max(), abs=0.04)
+    assert np.median(fine) == pytest.approx(np.median(coarse), abs=0.04)
+
+
 def _facing_distance(summary, rows_u):
     """The distance between the facing_A and facing_B probes at the last output [cm]."""
     probes = {p["name"]: np.array(p["point_cm"]) for p in summary["results"]["probes"]}

@@ -434,6 +434,12 @@ class ContactConfig:
                        "are closest and hold them there (an adhesion that binds the walls to "
                        "each other, not to the ground; docs/contact.md); '' = none",
                        choices=("",) + ZONE_KINDS[1:])
+    tie_gap_cm: float = _f(0.0, "tie_zone's points are tied where their rest gap g_ref is at "
+                           "most this: the strip of the walls the adhesion bridges, the same "
+                           "on every mesh (the automatic search radius grows to reach it); "
+                           "0 = every point the reference search pairs, a strip that "
+                           "narrows with the mesh's search radius d_tol + 2 h [cm]",
+                           min=0.0, max=100.0)
     tie_stiffness_kPa_per_cm: float = _f(0.0, "K_tie of tie_zone: traction -K_tie (g - g_rest) "
                                          "per unit area at gap g [kPa/cm]; keep it below the "
                                          "penalty K0", min=0.0, max=1e9)

@@ -15,7 +15,8 @@ shared with paired points. The augmented-Lagrangian (Uzawa) step is
 lambda <- < lambda + K0 (d_tol - g) >_+ at every paired point (0 elsewhere).
 
 Tied points (``cfg.tie_zone``, :meth:`Penalty.tie`): the points of the zone paired in the
-reference configuration, at gap g_ref, get wall-to-wall springs along n,
+reference configuration, at gap g_ref (at most ``cfg.tie_gap_cm`` where given), get
+wall-to-wall springs along n,
 
     p = < lambda + K0 (d_tol - g) >_+ - K_tie (g - g_rest),    g_rest = g_ref - min g_ref,
 
@@ -58,6 +59,10 @@ class Penalty:
         self.K0 = cfg.penalty_kPa_per_cm or cfg.penalty_scale * float(stiffness_kPa) / length
         self.d_tol = cfg.d_tol_cm
         self.radius = cfg.search_radius_cm or (cfg.d_tol_cm + 2.0 * self.h)
+        if cfg.tie_zone and cfg.tie_gap_cm and not cfg.search_radius_cm:
+            # the reference search must reach the tied strip, and a stretched tie keep its
+            # partner: the same margin beyond it as beyond d_tol
+            self.radius = max(self.radius, cfg.tie_gap_cm + cfg.d_tol_cm + 2.0 * self.h)
         self.al_tolerance = cfg.al_tolerance_cm or 0.01 * self.h
         self.virtual_gap = 10.0 * self.radius + self.d_tol
 
@@ -94,6 +99,8 @@ class Penalty:
         this call before the forms are built. Collective: every rank calls it."""
         q = self.v2q[np.flatnonzero(np.asarray(tied_nodes, bool) & (self.v2q >= 0))]
         q = q[self.paired.x.array[q] > 0.5]
+        if self.cfg.tie_gap_cm:         # the strip the adhesion bridges
+            q = q[self.gap.x.array[q] <= self.cfg.tie_gap_cm]
         g_ref = self.gap.x.array[q]
         closest = self.comm.allreduce(float(np.min(g_ref, initial=np.inf)), op=MPI.MIN)
         self.tied.x.array[q] = 1.0
