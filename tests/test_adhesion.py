@@ -219,3 +219,26 @@ def test_non_contractile_zone_develops_no_active_strain():
     assert np.all(state.gamma_c.x.array[inner] == 0.0)
     assert np.allclose(state.gamma_l.x.array[free], law_l[0], rtol=1e-14)
     assert np.allclose(state.gamma_c.x.array[free], law_c[0], rtol=1e-14)
+
+
+def test_facing_motion_is_a_range_split_across_and_along_the_walls():
+    """results' facing-wall figures from a known motion: wall B oscillates across the gap by
+    +-a and slides along the tube by +-b while wall A stands, the window starting mid-swing;
+    the ranges are 2a across, 2b along (the largest sliding), and the distance's range is that of |B - A| (not
+    the largest change from the first output, which would be a + b-ish here)."""
+    from parallel_gut.post import results
+    a, b, gap = 0.02, 0.3, 0.33
+    t = np.linspace(0.0, 10.0, 401)
+    phase = 2 * np.pi * t / 5.0 + 0.7
+    uB = np.stack([a * np.sin(phase), b * np.sin(phase + 1.0), 0 * t], axis=1)
+    columns = ["t_s"] + [f"{n}.u_{c}" for n in ("facing_A", "facing_B") for c in "xyz"]
+    data = np.column_stack([t, np.zeros((len(t), 3)), uB])
+    probes = [{"name": "facing_A", "point_cm": [-gap / 2, 4.0, 0.0]},
+              {"name": "facing_B", "point_cm": [gap / 2, 4.0, 0.0]}]
+    run = {"summary": {"results": {"probes": probes}}, "columns": columns, "data": data}
+    motion = results._facing_motion(run)
+    rel = np.array([gap, 0.0, 0.0]) + uB
+    assert motion["across"] == pytest.approx(np.ptp(rel[:, 0]), rel=1e-12)
+    assert motion["across"] == pytest.approx(2 * a, rel=1e-3)
+    assert motion["along"] == pytest.approx(2 * b, rel=1e-3)
+    assert motion["distance"] == pytest.approx(np.ptp(np.linalg.norm(rel, axis=1)), rel=1e-12)

@@ -72,7 +72,7 @@ def test_adhesion_keeps_the_walls_closer_in_the_band(runs):
     adhesion = _facing_distance(runs["adhesion"][1])
     assert healthy[0] == pytest.approx(adhesion[0], abs=1e-12)     # same rest geometry
     assert np.max(adhesion) < np.max(healthy)
-    assert np.max(np.abs(adhesion - adhesion[0])) < 0.75 * np.max(np.abs(healthy - healthy[0]))
+    assert np.ptp(adhesion) < 0.75 * np.ptp(healthy)     # the range, as results reports it
 
 
 def test_no_interpenetration_beyond_tolerance(runs):

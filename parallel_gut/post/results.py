@@ -38,15 +38,30 @@ def _amplitude(run: dict, probe: str) -> float:
     return float(np.max(np.linalg.norm(np.stack(comps, axis=1), axis=1)))
 
 
-def _facing_variation(run: dict) -> float:
-    """Largest change of the distance between the facing-wall probes in the band [cm]."""
+def _facing_motion(run: dict) -> dict:
+    """How the facing-wall probes of the band (facing_A, facing_B: material points of the two
+    walls, at the same height) move against each other over the window [cm]: the range
+    (max - min) of their distance, of its part across the walls (along the rest direction
+    A -> B), and the largest sliding between two outputs along the walls. A range, not the largest change
+    from the first output: that one depends on where in a wave the window starts."""
     probes = {p["name"]: np.array(p["point_cm"]) for p in run["summary"]["results"]["probes"]}
     if not {"facing_A", "facing_B"} <= set(probes):
-        return float("nan")
+        return {"distance": float("nan"), "across": float("nan"), "along": float("nan")}
     pos = {n: probes[n] + np.stack([_probe_series(run, n, f"u_{c}") for c in "xyz"], axis=1)
            for n in ("facing_A", "facing_B")}
-    d = np.linalg.norm(pos["facing_B"] - pos["facing_A"], axis=1)
-    return float(np.max(np.abs(d - d[0])))
+    rel = pos["facing_B"] - pos["facing_A"]
+    rest = probes["facing_B"] - probes["facing_A"]
+    rest = rest / np.linalg.norm(rest)
+    across = rel @ rest
+    along = rel - np.outer(across, rest)     # the sliding offset, a vector in the walls
+    slide = np.max(np.linalg.norm(along[:, None, :] - along[None, :, :], axis=2))
+    return {"distance": float(np.ptp(np.linalg.norm(rel, axis=1))),
+            "across": float(np.ptp(across)), "along": float(slide)}
+
+
+def _facing_variation(run: dict) -> float:
+    """Range of the distance between the facing-wall probes in the band [cm]."""
+    return _facing_motion(run)["distance"]
 
 
 def _contact_outputs(run: dict) -> int:
@@ -138,7 +153,7 @@ def _table(runs: dict, runs_dir: Path, page: Path, preset: str) -> list[str]:
         "",
         "| scene | peak \\|u\\| [cm] | \\|u\\| at paper_1 [cm] | smallest gap [cm] | "
         "outputs with contact | peak contact pressure [kPa] | wave delay s=4 -> 10.5 cm [s] | "
-        "facing-wall distance change in the band [cm] |",
+        "facing-wall distance change in the band (range) [cm] |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for n in SCENES:
@@ -229,9 +244,13 @@ def _findings(runs: dict) -> list[str]:
         f"{_fmt(100 * _zone(runs['adhesion'], 'adhesion', 'contact_fraction'))} % of the coupled "
         "outputs (mean contact pressure "
         f"{_fmt(_zone(runs['adhesion'], 'adhesion', 'mean_contact_pressure_kPa'))} kPa); "
-        "facing-wall distance change "
+        "facing-wall distance change (range over the window) "
         f"{_fmt(_facing_variation(runs['adhesion']))} cm vs "
-        f"{_fmt(_facing_variation(runs['mesentery']))} cm healthy; first activation at paper_2 "
+        f"{_fmt(_facing_variation(runs['mesentery']))} cm healthy, of which across the walls "
+        f"{_fmt(_facing_motion(runs['adhesion'])['across'])} cm vs "
+        f"{_fmt(_facing_motion(runs['mesentery'])['across'])} cm and sliding along them "
+        f"{_fmt(_facing_motion(runs['adhesion'])['along'])} cm vs "
+        f"{_fmt(_facing_motion(runs['mesentery'])['along'])} cm; first activation at paper_2 "
         f"{_fmt(_first(runs['adhesion'], 'paper_2'))} s vs "
         f"{_fmt(_first(runs['mesentery'], 'paper_2'))} s healthy |",
         "",
