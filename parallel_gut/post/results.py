@@ -42,8 +42,9 @@ def _facing_motion(run: dict) -> dict:
     """How the facing-wall probes of the band (facing_A, facing_B: material points of the two
     walls, at the same height) move against each other over the window [cm]: the range
     (max - min) of their distance, of its part across the walls (along the rest direction
-    A -> B), and the largest sliding between two outputs along the walls. A range, not the largest change
-    from the first output: that one depends on where in a wave the window starts."""
+    A -> B), and the largest sliding between two outputs along the walls. A range, not the
+    largest change from the first output: that one depends on where in a wave the window
+    starts."""
     probes = {p["name"]: np.array(p["point_cm"]) for p in run["summary"]["results"]["probes"]}
     if not {"facing_A", "facing_B"} <= set(probes):
         return {"distance": float("nan"), "across": float("nan"), "along": float("nan")}
@@ -196,6 +197,7 @@ def _findings(runs: dict) -> list[str]:
     delay = {n: res[n].get("activation_delay_s") for n in SCENES}
     cfg = runs["mesentery"]["summary"]["config"]
     ratio = peak["mesentery"] / peak["unconfined"] if peak["unconfined"] else float("nan")
+    band, healthy = _facing_motion(runs["adhesion"]), _facing_motion(runs["mesentery"])
     return [
         "",
         "## Findings",
@@ -245,12 +247,10 @@ def _findings(runs: dict) -> list[str]:
         "outputs (mean contact pressure "
         f"{_fmt(_zone(runs['adhesion'], 'adhesion', 'mean_contact_pressure_kPa'))} kPa); "
         "facing-wall distance change (range over the window) "
-        f"{_fmt(_facing_variation(runs['adhesion']))} cm vs "
-        f"{_fmt(_facing_variation(runs['mesentery']))} cm healthy, of which across the walls "
-        f"{_fmt(_facing_motion(runs['adhesion'])['across'])} cm vs "
-        f"{_fmt(_facing_motion(runs['mesentery'])['across'])} cm and sliding along them "
-        f"{_fmt(_facing_motion(runs['adhesion'])['along'])} cm vs "
-        f"{_fmt(_facing_motion(runs['mesentery'])['along'])} cm; first activation at paper_2 "
+        f"{_fmt(band['distance'])} cm vs {_fmt(healthy['distance'])} cm healthy, of which "
+        f"across the walls {_fmt(band['across'])} cm vs {_fmt(healthy['across'])} cm and "
+        f"sliding along them {_fmt(band['along'])} cm vs {_fmt(healthy['along'])} cm; "
+        "first activation at paper_2 "
         f"{_fmt(_first(runs['adhesion'], 'paper_2'))} s vs "
         f"{_fmt(_first(runs['mesentery'], 'paper_2'))} s healthy |",
         "",
