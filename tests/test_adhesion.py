@@ -56,9 +56,9 @@ def _tied_rest_gaps(sets):
     contact facet size, for the scene with ``sets`` (mechanics and contact only)."""
     cfg = config.load("adhesion", ['scene.physics=["mechanics","contact"]', *sets])
     sim = simulation.build(cfg, MPI.COMM_WORLD)
-    penalty = sim.contact.penalty
+    penalty = sim.contact.penalty       # its gaps: the reference search's, before any solve
     owned = penalty.Q.dofmap.index_map.size_local
-    tied = penalty.tied.x.array[:owned] > 0.5
+    tied = sim.contact.bond.tied.x.array[:owned] > 0.5
     gaps = np.concatenate(MPI.COMM_WORLD.allgather(penalty.gap.x.array[:owned][tied]))
     return gaps, penalty.h
 
@@ -82,12 +82,16 @@ def test_the_tied_strip_is_the_same_on_two_meshes():
     assert np.median(fine) == pytest.approx(np.median(coarse), abs=0.04)
 
 
-def _facing_distance(summary, rows_u):
-    """The distance between the facing_A and facing_B probes at the last output [cm]."""
+def _facing_motion(summary, rows_u):
+    """The facing_A -> facing_B distance at the last output and at rest, and how far the two
+    points slid along the walls (the change of B - A normal to its rest direction) [cm]."""
     probes = {p["name"]: np.array(p["point_cm"]) for p in summary["results"]["probes"]}
-    a = probes["facing_A"] + rows_u["facing_A"]
-    b = probes["facing_B"] + rows_u["facing_B"]
-    return float(np.linalg.norm(b - a)), float(np.linalg.norm(probes["facing_B"] - probes["facing_A"]))
+    rest = probes["facing_B"] - probes["facing_A"]
+    now = rest + rows_u["facing_B"] - rows_u["facing_A"]
+    across = rest / np.linalg.norm(rest)
+    change = now - rest
+    sliding = change - np.dot(change, across) * across
+    return float(np.linalg.norm(now)), float(np.linalg.norm(rest)), float(np.linalg.norm(sliding))
 
 
 def _run_contracting_limb(tmp_path, name, adhesion: bool):
@@ -111,7 +115,7 @@ def _run_contracting_limb(tmp_path, name, adhesion: bool):
     rows = MPI.COMM_WORLD.bcast(rows, root=0)
     last = {n: np.array([float(rows[-1][f"{n}.u_{c}"]) for c in "xyz"])
             for n in ("facing_A", "facing_B")}
-    return summary, _facing_distance(summary, last)
+    return summary, _facing_motion(summary, last)
 
 
 @pytest.mark.mpi(min_size=2)
@@ -145,18 +149,22 @@ def test_adhesion_tie_one_and_two_ranks_agree():
 @pytest.mark.mpi
 def test_adhesion_band_stays_in_contact_while_healthy_walls_separate(tmp_path):
     """Limb A contracts in y = 2-6 cm. Without adhesion its facing wall pulls away from limb
-    B (the rest gap 0.03 cm opens and never closes below d_tol); with the adhesion band in
-    y = 3-5 the facing walls are pressed together at every coupled output, and the distance
-    between the facing mid-wall points changes by at most 20 % of the healthy change."""
-    healthy, (d_h, d0) = _run_contracting_limb(tmp_path, "healthy", adhesion=False)
-    adhered, (d_a, _) = _run_contracting_limb(tmp_path, "adhesion", adhesion=True)
+    B (the rest gap 0.03 cm opens and never closes below d_tol) and slides along it; with the
+    adhesion band in y = 3-5 the facing walls are pressed together at every coupled output,
+    and the distance between the facing mid-wall points changes, and they slide, by at most
+    20 % of the healthy amounts (a tie along the closest point's normal alone let them slide
+    by about half)."""
+    healthy, (d_h, d0, slide_h) = _run_contracting_limb(tmp_path, "healthy", adhesion=False)
+    adhered, (d_a, _, slide_a) = _run_contracting_limb(tmp_path, "adhesion", adhesion=True)
     zh, za = healthy["results"]["zones"], adhered["results"]["zones"]
     assert set(zh) == {"healthy"} and set(za) == {"healthy", "adhesion"}
     assert zh["healthy"]["contact_fraction"] == 0.0
     assert d_h - d0 > 0.02                       # the healthy walls separate
+    assert slide_h > 0.02                        # ... and slide
     assert za["adhesion"]["contact_fraction"] == 1.0
     assert za["adhesion"]["mean_contact_pressure_kPa"] > 0.0
     assert abs(d_a - d0) <= 0.2 * abs(d_h - d0)
+    assert slide_a <= 0.2 * slide_h
     assert adhered["results"]["max_penetration_over_h"] <= 0.01
 
 

@@ -186,17 +186,13 @@ def test_unused_pairing_tolerance_is_still_accepted():
 
 
 def test_a_tie_needs_its_zone_and_a_stiffness():
-    """contact.tie_zone names a zone the geometry has, with a positive K_tie, and a tied
-    strip within the search radius: a tie on a tube without that zone, without stiffness
-    or beyond the search's reach would silently hold nothing (or less)."""
+    """contact.tie_zone names a zone the geometry has, with a positive K_tie: a tie on a
+    tube without that zone, or without stiffness, would silently hold nothing."""
     with pytest.raises(ConfigError, match="contact.tie_zone"):
         config.load("mesentery", ["contact.tie_zone=adhesion",
                                   "contact.tie_stiffness_kPa_per_cm=50"])
     with pytest.raises(ConfigError, match="contact.tie_stiffness_kPa_per_cm"):
         config.load("adhesion", ["contact.tie_stiffness_kPa_per_cm=0"])
-    with pytest.raises(ConfigError, match="contact.tie_gap_cm"):
-        config.load("adhesion", ["contact.search_radius_cm=0.3"])
-    assert config.load("adhesion", ["contact.search_radius_cm=0.5"]).contact.tie_gap_cm == 0.45
 
 
 # --------------------------------------------------------------------------------------------

@@ -98,8 +98,8 @@ def series_compliance():
 @pytest.mark.parametrize("gdim", [2, 3])
 def test_tied_blocks_pulled_apart_match_the_series_spring_with_the_tie(gdim):
     """The adhesion's tie (contact.tie_zone): every contact point tied, the upper block
-    pulled up by DELTA. The flat faces are GAP apart everywhere, so the tie's rest gap is 0
-    and it pulls with T = K_tie g: the blocks and the tie are springs in series,
+    pulled up by DELTA. The flat faces are GAP apart everywhere, so the tie's rest offset is 0
+    (the walls are drawn into touch) and it pulls with T = K_tie g: the blocks and the tie are springs in series,
         T = K_tie (GAP + DELTA) / (1 + K_tie C),   g = T / K_tie,   C = H/M_u + H/M_l,
     the contact penalty idle (g > d_tol = 0). Exact for P1; Newton exact (the tie is
     linear in g and its partner tangent is in the Jacobian)."""
@@ -139,6 +139,46 @@ def test_tied_blocks_pressed_add_the_tie_to_the_penalty():
         data = sc.surface_data(s)
         assert np.allclose(data["gap"], -p / (sc.K0 + k_tie), rtol=1e-8, atol=0)
         assert np.allclose(data["pressure"], sc.K0 * p / (sc.K0 + k_tie), rtol=1e-8, atol=0)
+    assert info["converged"] and info["newton_its"] <= 3
+
+
+def shear_modulus(E, nu):
+    return E / (2.0 * (1.0 + nu))
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("gdim", [2, 3])
+def test_tied_blocks_in_shear_match_the_series_springs(gdim):
+    """The tie binds material points, so it carries shear: two touching blocks (gap 0),
+    tied everywhere, the lower one's bottom held, the upper one's top moved sideways by S,
+    the sides on rollers in the stacking direction only. Exact: simple shear in each block
+    and a slip tau / K_tie between them, springs in series,
+        tau = S / (H/G_u + H/G_l + 1/K_tie),
+    uniform, so P1 reproduces it on non-matching facets. A tie along the closest point's
+    normal alone (the previous model) carries no shear: the upper block would slide rigidly
+    by S with tau = 0."""
+    k_tie, shift = 500.0, 0.02
+    cells = {2: ((5, 3), (7, 4)), 3: ((3, 3, 2), (4, 2, 2))}[gdim]
+    comm = MPI.COMM_WORLD
+    mesh, ct, ft = two_blocks_mesh(comm, gdim, *cells, gap=0.0, height=HEIGHT)
+    vertical = gdim - 1
+    bcs = [(BOTTOM, c, 0.0) for c in range(gdim)] + [(SIDES, vertical, 0.0)]
+    bcs += [(TOP, c, shift if c == 0 else 0.0) for c in range(gdim)]
+    cfg = ContactConfig(update="step", tie_stiffness_kPa_per_cm=k_tie)
+    problem = ElasticContactProblem(
+        mesh, ct, ft, {UPPER: (E_U, NU_U), FOUNDATION: (E_L, NU_L)}, bcs, cfg,
+        stiffness_kPa=E_U, tie_region=lambda X: np.ones(len(X), bool))
+    info = problem.solve_step()
+    stats = problem.contact.stats()
+    tau = shift / (HEIGHT / shear_modulus(E_U, NU_U) + HEIGHT / shear_modulus(E_L, NU_L)
+                   + 1.0 / k_tie)
+    upper, lower = (np.array(f) for f in stats["contact_force"])
+    assert stats["tied_points"] > 0
+    assert upper[0] == pytest.approx(-tau, rel=1e-9)      # holds the upper block back
+    assert np.allclose(upper + lower, 0.0, atol=1e-9 * tau)
+    assert np.allclose(problem.reaction(TOP) + upper, 0.0, atol=1e-9 * tau)
+    assert np.allclose(upper[1:], 0.0, atol=1e-9 * tau)
+    assert stats["tie_max_extension_cm"] == pytest.approx(tau / k_tie, rel=1e-8)
     assert info["converged"] and info["newton_its"] <= 3
 
 

@@ -281,12 +281,6 @@ def validate(cfg: Config) -> None:
         if cfg.contact.tie_stiffness_kPa_per_cm <= 0:
             raise ConfigError("contact.tie_stiffness_kPa_per_cm: must be > 0 with "
                               f"contact.tie_zone = {tie!r}")
-        radius = cfg.contact.search_radius_cm
-        if radius and cfg.contact.tie_gap_cm > radius:
-            raise ConfigError(f"contact.tie_gap_cm = {cfg.contact.tie_gap_cm:g} cm: beyond "
-                              f"contact.search_radius_cm = {radius:g} cm, the reference "
-                              "search would not find the strip to tie (set 0 for the "
-                              "automatic radius)")
     _validate_time(cfg)
     if len(cfg.output.delay_s_cm) != 2:
         raise ConfigError("output.delay_s_cm: expected two arc lengths")

@@ -429,19 +429,19 @@ class ContactConfig:
     max_pairing_iterations: int = _f(20, "update = 'step': most search + solve rounds per "
                                      "load step", min=1, max=1000)
     tie_zone: str = _f("", "zone whose contact points (those paired at rest, at gap g_ref) are "
-                       "tied to their partners: wall-to-wall springs along the partner normal "
-                       "with rest gap g_ref - min g_ref draw the walls into touch where they "
-                       "are closest and hold them there (an adhesion that binds the walls to "
-                       "each other, not to the ground; docs/contact.md); '' = none",
+                       "tied to material points of the other wall, their reference partners: "
+                       "vector springs K_tie (x - y - r) with rest offset r = X - Y - "
+                       "g_min n_Y draw the walls into touch where they are closest and hold "
+                       "them there, across and along the walls (an adhesion that binds the "
+                       "walls to each other, not to the ground; contact/tie.py); '' = none",
                        choices=("",) + ZONE_KINDS[1:])
     tie_gap_cm: float = _f(0.0, "tie_zone's points are tied where their rest gap g_ref is at "
                            "most this: the strip of the walls the adhesion bridges, the same "
-                           "on every mesh (the automatic search radius grows to reach it); "
-                           "0 = every point the reference search pairs, a strip that "
-                           "narrows with the mesh's search radius d_tol + 2 h [cm]",
-                           min=0.0, max=100.0)
-    tie_stiffness_kPa_per_cm: float = _f(0.0, "K_tie of tie_zone: traction -K_tie (g - g_rest) "
-                                         "per unit area at gap g [kPa/cm]; keep it below the "
+                           "on every mesh (the reference search reaches out to it); 0 = every "
+                           "point the contact search pairs at rest, a strip that narrows with "
+                           "the search radius d_tol + 2 h [cm]", min=0.0, max=100.0)
+    tie_stiffness_kPa_per_cm: float = _f(0.0, "K_tie of tie_zone: traction -K_tie (x - y - r) "
+                                         "per unit reference area [kPa/cm]; keep it below the "
                                          "penalty K0", min=0.0, max=1e9)
     pairing_tolerance_cm: float = _f(0.0, "not used: the pairing rounds are judged by the "
                                      "residual test alone (contact/loop.py); still accepted "

@@ -14,18 +14,7 @@ its own normal (gap G = 10 R + d_tol), so the penalty is off there and stays off
 shared with paired points. The augmented-Lagrangian (Uzawa) step is
 lambda <- < lambda + K0 (d_tol - g) >_+ at every paired point (0 elsewhere).
 
-Tied points (``cfg.tie_zone``, :meth:`Penalty.tie`): the points of the zone paired in the
-reference configuration, at gap g_ref (at most ``cfg.tie_gap_cm`` where given), get
-wall-to-wall springs along n,
-
-    p = < lambda + K0 (d_tol - g) >_+ - K_tie (g - g_rest),    g_rest = g_ref - min g_ref,
-
-which bring the walls into touch where they are closest (min g_ref: the limbs' rest gap, as
-if the band were moved across it) and hold every tied point at its reference distance from
-there, in tension and compression; the penalty keeps the touching points
-d_tol K0 / (K0 + K_tie) apart. The walls are bound to each other, not to the ground: the
-pair moves as one. ``pressure`` (the recorded contact pressure) is the penalty's part, the
-compression with which the bond holds the walls together.
+The adhesion's tie is not part of the penalty: :mod:`~parallel_gut.contact.tie`.
 """
 from __future__ import annotations
 
@@ -59,10 +48,6 @@ class Penalty:
         self.K0 = cfg.penalty_kPa_per_cm or cfg.penalty_scale * float(stiffness_kPa) / length
         self.d_tol = cfg.d_tol_cm
         self.radius = cfg.search_radius_cm or (cfg.d_tol_cm + 2.0 * self.h)
-        if cfg.tie_zone and cfg.tie_gap_cm and not cfg.search_radius_cm:
-            # the reference search must reach the tied strip, and a stretched tie keep its
-            # partner: the same margin beyond it as beyond d_tol
-            self.radius = max(self.radius, cfg.tie_gap_cm + cfg.d_tol_cm + 2.0 * self.h)
         self.al_tolerance = cfg.al_tolerance_cm or 0.01 * self.h
         self.virtual_gap = 10.0 * self.radius + self.d_tol
 
@@ -73,13 +58,6 @@ class Penalty:
         self.gap = fem.Function(self.Q, name="contact_gap")
         self.paired = fem.Function(self.Q, name="contact_paired")
         self.pressure = fem.Function(self.Q, name="contact_pressure")
-        #: 1 at tied points (:meth:`tie`), 0 elsewhere
-        self.tied = fem.Function(self.Q, name="contact_tied")
-        self.K_tie = float(cfg.tie_stiffness_kPa_per_cm)
-        self._K_tie = fem.Constant(mesh, PETSc.ScalarType(self.K_tie))
-        #: g_rest of the tie at tied points [cm]
-        self.tie_rest = fem.Function(self.Q, name="contact_tie_rest_gap")
-        self._has_tie = False
         q_dofs = compat.as_array2d(self.Q.dofmap.list)
         self.v2q = np.full(surface.n_local, -1, dtype=np.int64)
         self.v2q[surface.cell_dofs.ravel()] = q_dofs.ravel()
@@ -91,23 +69,6 @@ class Penalty:
         self.ds = ufl.Measure("ds", domain=mesh, subdomain_data=surface.facet_tags,
                               metadata={"quadrature_degree": qdeg})
         self._force_forms = None
-
-    def tie(self, tied_nodes: np.ndarray) -> None:
-        """Tie the contact points among the local nodes flagged in ``tied_nodes`` (bool,
-        one per local node of V, ghosts included) that the last search paired, with their
-        gaps then as g_ref; the last search must be at the reference configuration, and
-        this call before the forms are built. Collective: every rank calls it."""
-        q = self.v2q[np.flatnonzero(np.asarray(tied_nodes, bool) & (self.v2q >= 0))]
-        q = q[self.paired.x.array[q] > 0.5]
-        if self.cfg.tie_gap_cm:         # the strip the adhesion bridges
-            q = q[self.gap.x.array[q] <= self.cfg.tie_gap_cm]
-        g_ref = self.gap.x.array[q]
-        closest = self.comm.allreduce(float(np.min(g_ref, initial=np.inf)), op=MPI.MIN)
-        self.tied.x.array[q] = 1.0
-        self.tie_rest.x.array[q] = g_ref - closest
-        self.tied.x.scatter_forward()
-        self.tie_rest.x.scatter_forward()
-        self._has_tie = np.isfinite(closest) and self.K_tie > 0
 
     def positions(self) -> np.ndarray:
         """Current positions X + u of every local dof at the last search (n_local, gdim)."""
@@ -155,14 +116,10 @@ class Penalty:
     # ----------------------------------------------------------------------------------------
     # Forms
     def traction_magnitude(self, u):
-        """< lambda + K0 (d_tol - g(u)) >_+ with g(u) = (X + u - y) . n (UFL), minus K_tie g
-        at paired tied points."""
+        """< lambda + K0 (d_tol - g(u)) >_+ with g(u) = (X + u - y) . n (UFL)."""
         X = ufl.SpatialCoordinate(self.surface.mesh)
         g = ufl.dot(X + u - self.partner, self.normal)
-        p = ufl.max_value(self.multiplier + self._K0 * (self._d_tol - g), 0.0)
-        if self._has_tie:
-            p = p - self._K_tie * self.tied * self.paired * (g - self.tie_rest)
-        return p
+        return ufl.max_value(self.multiplier + self._K0 * (self._d_tol - g), 0.0)
 
     def area_ratio(self, u):
         """da / dA_0 = J |F^-T N| (Nanson) with F = I + grad u, or 1 for tractions per
@@ -186,8 +143,6 @@ class Penalty:
         g = ufl.dot(X + u - self.partner, self.normal)
         arg = self.multiplier + self._K0 * (self._d_tol - g)
         stiffness = ufl.conditional(ufl.gt(arg, 0.0), 1.0, 0.0) * self._K0
-        if self._has_tie:
-            stiffness = stiffness + self._K_tie * self.tied * self.paired
         return stiffness * self.area_ratio(u) * ufl.dot(self.normal, du) * \
             ufl.dot(self.normal, v) * self.ds(self.surface.surface_tags)
 
@@ -262,8 +217,7 @@ class Penalty:
         glob = np.empty_like(local)
         self.comm.Allreduce(local * np.array([-1, 1, 1, 1]), glob, op=MPI.MAX)
         glob[0] = -glob[0]
-        counts = np.array([ok.sum(), (p > 0).sum(), (self.tied.x.array[q] > 0.5).sum()],
-                          dtype=np.int64)
+        counts = np.array([ok.sum(), (p > 0).sum()], dtype=np.int64)
         gcounts = np.empty_like(counts)
         self.comm.Allreduce(counts, gcounts, op=MPI.SUM)
         return {
@@ -273,7 +227,6 @@ class Penalty:
             "max_pressure_kPa": float(glob[3]),
             "paired_points": int(gcounts[0]),
             "active_points": int(gcounts[1]),
-            "tied_points": int(gcounts[2]),
             "contact_force": [f.tolist() for f in forces],
             "contact_force_norm": [float(np.linalg.norm(f)) for f in forces],
             "K0_kPa_per_cm": self.K0, "h_cm": self.h, "search_radius_cm": self.radius}

@@ -62,6 +62,7 @@ from parallel_gut.contact.penalty import Penalty
 from parallel_gut.contact.search import ParallelSearch, Pairing, SurfacePairs
 from parallel_gut.contact.surface import ContactSurface
 from parallel_gut.contact.tangent import PartnerTangent
+from parallel_gut.contact.tie import MaterialTie
 from parallel_gut.mesh.tags import CONTACT_1, CONTACT_2
 from parallel_gut.timing import Timer
 
@@ -98,7 +99,11 @@ class SelfContact:
         numbering = sf.own_numbering if jacobian_numbering is None else np.asarray(
             jacobian_numbering, dtype=np.int64).reshape(sf.n_local, sf.gdim)
         self.search = ParallelSearch(sf, cfg, self.penalty.radius, numbering, self.timer)
-        self.tangent = PartnerTangent(sf, self.penalty, numbering, self.timer)
+        self.tangent = PartnerTangent(sf, self.penalty.gap_stiffness, self.penalty.partner,
+                                      numbering, self.timer)
+        self._numbering = numbering
+        #: the adhesion's springs between material points (:meth:`tie`), or None
+        self.bond: MaterialTie | None = None
         self._last = dict.fromkeys(PHASES, 0.0)  # wall of the last update per phase
         self._mark_all_unpaired(sf.nodal_normals(sf.X))
 
@@ -128,6 +133,8 @@ class SelfContact:
                 self.tangent.set_pairing(pairing)
                 with self.timer.phase("contact.exchange"):
                     self.penalty.forward()
+            if self.bond is not None:      # the tie's partners are material: no search
+                self.bond.refresh(displacement)
         self._last = {name: self.timer.total(name) - totals[name] for name in PHASES}
 
     def _mark_all_unpaired(self, normals) -> None:
@@ -140,17 +147,32 @@ class SelfContact:
 
     def tie(self, tied_nodes: np.ndarray) -> None:
         """Bind the contact points among the flagged local nodes of V (bool per node, ghosts
-        included) to their partners of the reference configuration with the springs K_tie
-        of ``cfg`` (:meth:`Penalty.tie`); searches at u = 0 first; before the forms are
-        built. Collective."""
-        self.update(fem.Function(self.V))
-        self.penalty.tie(tied_nodes)
+        included) to their partners of the reference configuration, material points of the
+        other wall, with the springs K_tie of ``cfg``
+        (:class:`~parallel_gut.contact.tie.MaterialTie`). Searches at u = 0 first, out to
+        ``cfg.tie_gap_cm`` (plus the contact radius' margin) where that is beyond the
+        contact's search radius; before the forms are built. Collective."""
+        cfg, contact_radius = self.cfg, self.search.radius
+        if cfg.tie_gap_cm:
+            self.search.radius = max(contact_radius,
+                                     cfg.tie_gap_cm + cfg.d_tol_cm + 2.0 * self.h)
+        try:
+            self.update(fem.Function(self.V))
+        finally:
+            self.search.radius = contact_radius
+        self.bond = MaterialTie(self.surface, self.penalty, self.tangent.pairing, tied_nodes,
+                                cfg, self._numbering, self.timer)
+        self.bond.refresh(self.penalty.displacement)
+        if not self.bond.active:
+            self.bond = None
 
     def refresh_partners(self, displacement: fem.Function) -> None:
         """Move the partner points with the displacement, y = P (X + u), keeping the pairing
         (partner facets, weights, normals) of the last update: what makes the residual
         consistent with :meth:`add_partner_tangent` inside one linearisation. Collective."""
         self.tangent.refresh(displacement)
+        if self.bond is not None:
+            self.bond.refresh(displacement)
 
     def add_partner_tangent(self, A, u, test=None, trial=None, bc_global=None) -> None:
         """Add -M_g P (see :mod:`~parallel_gut.contact.tangent`) to the assembled Jacobian
@@ -162,13 +184,17 @@ class SelfContact:
         with the matching ``jacobian_numbering``). Dirichlet rows and columns ``bc_global``
         (global indices in A's numbering, owned by this rank) stay untouched."""
         self.tangent.add(A, u, test=test, trial=trial, bc_global=bc_global)
+        if self.bond is not None:
+            self.bond.add_partner_tangent(A, u, test=test, trial=trial, bc_global=bc_global)
 
     def residual(self, u, v):
         """The contact term to ADD to a residual of the form int P : grad v - ...:
         - int_{Gamma_1 u Gamma_2} p n . v da,  p = <lambda + K0 (d_tol - g)>_+, with da the
         current area element (``traction_area = 'current'``: p is a Cauchy pressure and the
-        forces on the two sides of a contact patch are equal and opposite) or dA_0."""
-        return self.penalty.residual(u, v)
+        forces on the two sides of a contact patch are equal and opposite) or dA_0; plus
+        the adhesion's tie, + int K_tie (x - y - r) . v dA_0 at tied points."""
+        form = self.penalty.residual(u, v)
+        return form if self.bond is None else form + self.bond.residual(u, v)
 
     def traction_magnitude(self, u):
         return self.penalty.traction_magnitude(u)
@@ -208,6 +234,14 @@ class SelfContact:
     def stats(self) -> dict:
         """Diagnostics of the last update, search counts and wall times; collective."""
         stats = self.penalty.diagnostics()
+        stats["tied_points"] = 0
+        if self.bond is not None:      # the contact force: the penalty's and the tie's
+            tie = self.bond.diagnostics()
+            stats["contact_force"] = [(np.array(f) + t).tolist()
+                                      for f, t in zip(stats["contact_force"], tie["tie_force"])]
+            stats["contact_force_norm"] = [float(np.linalg.norm(f))
+                                           for f in stats["contact_force"]]
+            stats.update(tie)
         last = np.array([self._last[k] for k in ("contact.search", "contact.exchange",
                                                  "contact.update")])
         tmax = np.empty_like(last)

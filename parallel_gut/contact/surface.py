@@ -76,18 +76,7 @@ class ContactSurface:
         """Points, surface nodes and oriented sub-facets of one tag; returns the sizes of its
         owned facets."""
         mesh, V, gdim, fdim = self.mesh, self.V, self.gdim, self.fdim
-        tdim = fdim + 1
-        mesh.topology.create_connectivity(fdim, tdim)
-        mesh.topology.create_connectivity(tdim, fdim)
-        f_to_c = mesh.topology.connectivity(fdim, tdim)
-        c_to_f = compat.as_array2d(mesh.topology.connectivity(tdim, fdim))
-        layout = V.dofmap.dof_layout
-        closure = np.array([layout.entity_closure_dofs(fdim, i) for i in range(c_to_f.shape[1])])
-
-        facets = np.asarray(self.facet_tags.find(tag), dtype=np.int32)
-        cells = f_to_c.array[f_to_c.offsets[facets]]
-        local = np.argmax(c_to_f[cells] == facets[:, None], axis=1)
-        dofs = self.cell_dofs[cells[:, None], closure[local]]  # (nf, closure) block dofs
+        facets, cells, dofs = self.facet_closure(tag)
         # A contact dof may be owned by a rank that holds none of its contact facets
         # (shared-facet ghosting): mark locally, complete the marks across ranks.
         mark = fem.Function(V)
@@ -113,6 +102,22 @@ class ContactSurface:
         sub[inward] = sub[inward][:, ::-1] if gdim == 2 else sub[inward][:, [0, 2, 1]]
         self.sub_facets.append(sub)
         return size
+
+    def facet_closure(self, tag):
+        """The local facets of ``tag`` (owned and ghost), their cells and their closure dofs
+        (nf, dofs per facet: vertices first) as local block indices of V."""
+        mesh, fdim = self.mesh, self.fdim
+        tdim = fdim + 1
+        mesh.topology.create_connectivity(fdim, tdim)
+        mesh.topology.create_connectivity(tdim, fdim)
+        f_to_c = mesh.topology.connectivity(fdim, tdim)
+        c_to_f = compat.as_array2d(mesh.topology.connectivity(tdim, fdim))
+        layout = self.V.dofmap.dof_layout
+        closure = np.array([layout.entity_closure_dofs(fdim, i) for i in range(c_to_f.shape[1])])
+        facets = np.asarray(self.facet_tags.find(tag), dtype=np.int32)
+        cells = f_to_c.array[f_to_c.offsets[facets]]
+        local = np.argmax(c_to_f[cells] == facets[:, None], axis=1)
+        return facets, cells, self.cell_dofs[cells[:, None], closure[local]]
 
     def _split(self, dofs):
         """Facet closure dofs (nf, n) -> P1 sub-simplices (nf * nsub, nv) of block dofs."""

@@ -2,7 +2,8 @@
 
 With P = dy/du (rows: the paired points, columns: the nodes of their partner sub-facets,
 entries: the barycentric weights, one copy per component) and M_g the part of the own-side
-tangent that comes through the gap (:meth:`Penalty.gap_stiffness`), the partner's motion
+tangent that comes through the partner position y (:meth:`Penalty.gap_stiffness` for the
+penalty, :meth:`MaterialTie.stiffness` for the adhesion's tie), the partner's motion
 adds -M_g P to the Jacobian. :meth:`PartnerTangent.refresh` moves the partner points with
 the displacement inside a linearisation, y = P (X + u), so that the residual matches that
 tangent. P is built once per pairing, by :func:`coupling_matrix`, in V's own numbering (for
@@ -74,13 +75,17 @@ def add_into(A: PETSc.Mat, C: PETSc.Mat) -> None:
 
 
 class PartnerTangent:
-    """-M_g P and the partner refresh for the pairing of the last search.
+    """-M_g P and the partner refresh for a pairing (the last search's, or the tie's fixed
+    one).
 
-    ``numbering`` (n_local, gdim): the global index in the solver's matrix of every local
-    unrolled dof of V. ``counts``: refreshes, tangents."""
+    ``stiffness(u, v, du)``: M_g as a UFL bilinear form; ``partner``: the Function on V
+    holding the partner points y that :meth:`refresh` moves. ``numbering`` (n_local, gdim):
+    the global index in the solver's matrix of every local unrolled dof of V. ``counts``:
+    refreshes, tangents."""
 
-    def __init__(self, surface, penalty, numbering, timer):
-        self.surface, self.penalty, self.timer = surface, penalty, timer
+    def __init__(self, surface, stiffness, partner, numbering, timer):
+        self.surface, self.stiffness, self.partner, self.timer = (surface, stiffness, partner,
+                                                                   timer)
         self.numbering = numbering
         self.same_numbering = surface.comm.allreduce(  # the same choice on every rank
             bool(np.array_equal(numbering, surface.own_numbering)), op=MPI.LAND)
@@ -121,7 +126,7 @@ class PartnerTangent:
         """Partner points y = P (X + u) with the pairing (facets, weights, normals) of the
         last search; one MatMult, collective."""
         with self.timer.phase("contact.refresh"):
-            gdim, partner = self.surface.gdim, self.penalty.partner
+            gdim, partner = self.surface.gdim, self.partner
             P = self.partner_matrix()
             position = self._work_x
             position.x.array[:] = self.surface.X.ravel() + displacement.x.array
@@ -152,7 +157,7 @@ class PartnerTangent:
             if key not in self._forms:
                 v = test if test is not None else ufl.TestFunction(self.surface.V)
                 du = trial if trial is not None else ufl.TrialFunction(self.surface.V)
-                self._forms[key] = fem.form(self.penalty.gap_stiffness(u, v, du))
+                self._forms[key] = fem.form(self.stiffness(u, v, du))
             M = self._gap_matrices.get(key)
             if M is None:
                 M = self._gap_matrices[key] = fem.petsc.create_matrix(self._forms[key])

@@ -78,17 +78,24 @@ def two_blocks_mesh(comm, gdim=2, lower_cells=(5, 3), upper_cells=(7, 3), width=
         (TOP, lambda p: np.isclose(p[axis], top, atol=eps)),
         (BOTTOM, lambda p: np.isclose(p[axis], 0.0, atol=eps)),
     ]
-    mesh.topology.create_connectivity(tdim - 1, tdim)
-    boundary = dmesh.locate_entities_boundary(mesh, tdim - 1, lambda p: np.full(p.shape[1], True))
-    values = np.full(len(boundary), SIDES, dtype=np.int32)
-    for tag, marker in markers:
-        hits = dmesh.locate_entities_boundary(mesh, tdim - 1, marker)
-        values[np.isin(boundary, hits)] = tag
-    order = np.argsort(boundary)
-    facet_tags = dmesh.meshtags(mesh, tdim - 1, boundary[order].astype(np.int32), values[order])
-    upper = dmesh.locate_entities(mesh, tdim, lambda p: p[axis] > height + 0.5 * gap)
+    # cells first: with gap = 0 the two contact planes coincide, and a contact facet is told
+    # apart by the block its cell belongs to
+    upper = dmesh.locate_entities(mesh, tdim, lambda p: p[axis] >= height + 0.5 * gap - eps)
     all_cells = np.arange(mesh.topology.index_map(tdim).size_local +
                           mesh.topology.index_map(tdim).num_ghosts, dtype=np.int32)
-    cvalues = np.where(np.isin(all_cells, upper), UPPER, FOUNDATION).astype(np.int32)
+    in_upper = np.isin(all_cells, upper)
+    cvalues = np.where(in_upper, UPPER, FOUNDATION).astype(np.int32)
     cell_tags = dmesh.meshtags(mesh, tdim, all_cells, cvalues)
+    mesh.topology.create_connectivity(tdim - 1, tdim)
+    f2c = mesh.topology.connectivity(tdim - 1, tdim)
+    boundary = dmesh.locate_entities_boundary(mesh, tdim - 1, lambda p: np.full(p.shape[1], True))
+    on_upper = np.array([in_upper[f2c.links(f)[0]] for f in boundary], dtype=bool)
+    values = np.full(len(boundary), SIDES, dtype=np.int32)
+    for tag, marker in markers:
+        hits = np.isin(boundary, dmesh.locate_entities_boundary(mesh, tdim - 1, marker))
+        if tag in (CONTACT_1, CONTACT_2):
+            hits &= on_upper if tag == CONTACT_1 else ~on_upper
+        values[hits] = tag
+    order = np.argsort(boundary)
+    facet_tags = dmesh.meshtags(mesh, tdim - 1, boundary[order].astype(np.int32), values[order])
     return mesh, cell_tags, facet_tags
