@@ -6,6 +6,7 @@ THE contact loop (pairing rounds + Uzawa) that every solver with contact uses.
 * :mod:`~parallel_gut.contact.search` -- the parallel k-d search (gather, prune, search);
 * :mod:`~parallel_gut.contact.penalty` -- nodal fields, UFL residual, multipliers, stats;
 * :mod:`~parallel_gut.contact.tangent` -- the partner-side tangent (one CSR builder);
+* :mod:`~parallel_gut.contact.tie` -- the adhesion's springs between material points;
 * :mod:`~parallel_gut.contact.loop` -- when to search, when a pairing is stale, Uzawa;
 * :mod:`~parallel_gut.contact.protocol` -- :class:`ContactModel`, what solvers need;
 * :mod:`~parallel_gut.contact.self_contact` -- :class:`SelfContact`, the composition.
