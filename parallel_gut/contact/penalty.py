@@ -28,6 +28,21 @@ from parallel_gut import compat
 from parallel_gut.io import checkpoint
 
 
+def total_forces(forms, comm, gdim: int) -> list:
+    """The total force vector of each traction form int t . v (v a test function on V),
+    summed over the components of every node and over the ranks (partition of unity)."""
+    forces = []
+    for form in forms:
+        b = fem.petsc.assemble_vector(form)
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        local = b.array_r.reshape(-1, gdim).sum(axis=0)
+        total = np.empty_like(local)
+        comm.Allreduce(local, total, op=MPI.SUM)
+        forces.append(total)
+        b.destroy()
+    return forces
+
+
 class Penalty:
     """Nodal contact fields and the penalty/Uzawa law on a
     :class:`~parallel_gut.contact.surface.ContactSurface`.
@@ -195,16 +210,7 @@ class Penalty:
             p = self.traction_magnitude(u) * self.area_ratio(u)
             self._force_forms = [fem.form(p * ufl.dot(self.normal, v) * self.ds(tag))
                                  for tag in self.surface.surface_tags]
-        forces = []
-        for form in self._force_forms:
-            b = fem.petsc.assemble_vector(form)
-            b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-            local = b.array_r.reshape(-1, self.gdim).sum(axis=0)
-            total = np.empty_like(local)
-            self.comm.Allreduce(local, total, op=MPI.SUM)
-            forces.append(total)
-            b.destroy()
-        return forces
+        return total_forces(self._force_forms, self.comm, self.gdim)
 
     def diagnostics(self) -> dict:
         """Gaps, pressures, paired/active counts and contact forces of the last search;

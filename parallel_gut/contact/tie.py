@@ -37,6 +37,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from parallel_gut import compat
+from parallel_gut.contact.penalty import total_forces
 from parallel_gut.contact.search import Pairing
 from parallel_gut.contact.tangent import PartnerTangent
 
@@ -143,16 +144,7 @@ class MaterialTie:
             v = ufl.TestFunction(self.surface.V)
             integrand = -self._K * self.tied_cells * ufl.dot(self.stretch(self._displacement), v)
             self._force_forms = [fem.form(integrand * self.ds(tag)) for tag in self._tags]
-        forces = []
-        for form in self._force_forms:
-            b = fem.petsc.assemble_vector(form)
-            b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-            local = b.array_r.reshape(-1, self.gdim).sum(axis=0)
-            total = np.empty_like(local)
-            self.comm.Allreduce(local, total, op=MPI.SUM)
-            forces.append(total)
-            b.destroy()
-        return forces
+        return total_forces(self._force_forms, self.comm, self.gdim)
 
     def offsets(self) -> np.ndarray:
         """x - y - r at this rank's owned tied points at the last refresh (n, gdim) [cm]."""
