@@ -142,7 +142,8 @@ class MaterialTie:
         dA_0 (collective)."""
         if self._force_forms is None:
             v = ufl.TestFunction(self.surface.V)
-            integrand = -self._K * self.tied_cells * ufl.dot(self.stretch(self._displacement), v)
+            stretch = self.stretch(self._displacement)
+            integrand = -self._K * self.tied_cells * ufl.dot(stretch, v)
             self._force_forms = [fem.form(integrand * self.ds(tag)) for tag in self._tags]
         return total_forces(self._force_forms, self.comm, self.gdim)
 
@@ -154,7 +155,8 @@ class MaterialTie:
                 - self.rest.x.array.reshape(-1, gdim)[pts])
 
     def diagnostics(self) -> dict:
-        """Tied points (none to checkpoint: the tie is rebuilt from the reference search), the largest spring extension and the tie's rest gap; collective."""
+        """Tied points, the largest spring extension and the tie's rest gap; collective.
+        (Nothing to checkpoint: the tie is rebuilt from the reference search.)"""
         ext = self.offsets()
         largest = self.comm.allreduce(float(np.max(np.linalg.norm(ext, axis=1), initial=0.0)),
                                       op=MPI.MAX)
