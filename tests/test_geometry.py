@@ -89,3 +89,32 @@ def test_a_zone_claims_the_nodes_on_its_ends_whatever_their_round_off():
         assert np.all(domain.zone_of_s(ulps) == tags.ZONE_ID["adhesion"]), end
     outside = np.array([3.0 - 1e-6, 5.0 + 1e-6])
     assert np.all(domain.zone_of_s(outside) == tags.ZONE_ID["healthy"])
+
+
+@pytest.mark.mpi
+def test_facing_edge_puts_contact_points_where_the_rest_gap_is_smallest():
+    """With ``facing_edge`` a line of vertices runs where the straight limbs face each other
+    most closely, so the contact search at rest finds the exact smallest gap, S - 2 R_o, on
+    every mesh (without it the nearest vertices sit off that line, by up to ~h_c^2 / (4 R_o))."""
+    from parallel_gut.config import ContactConfig
+    from parallel_gut.contact import SelfContact
+    from parallel_gut import compat
+    tube = TubeGeometry(mesh_size_cm=0.4, contact_mesh_size_cm=0.3, limb_spacing_cm=2.03,
+                        facing_edge=True)
+    domain = build(GeometryConfig(tube=tube), MPI.COMM_WORLD, use_cache=False)
+    V = compat.function_space(domain.mesh, "Lagrange", 1, shape=(3,))
+    walls = SelfContact(domain.mesh, domain.facet_tags, (tags.CONTACT_1, tags.CONTACT_2), V,
+                        ContactConfig(search_radius_cm=0.5), 15.0)
+    x = walls.penalty.positions()
+    pairing = walls.search(x, walls.surface.nodal_normals(x))
+    comm = domain.comm
+    exact = tube.limb_spacing_cm - 2 * tube.outer_radius_cm
+    for pairs in pairing.surfaces:
+        straight = (pairs.x[:, 1] > 0.5) & (pairs.x[:, 1] < tube.limb_length_cm - 0.5)
+        gaps = pairs.g[pairs.ok & straight]
+        # the vertices on the facing line: the gap is exact there, to 1e-5 cm (the gap is
+        # measured along the partner facet's normal; the facets tilt by ~h_c / (2 R_o)),
+        # against the 0.01 cm between rest and d_tol; and nowhere smaller
+        on_line = np.abs(gaps - exact) < 1e-5
+        assert comm.allreduce(float(np.min(gaps, initial=np.inf)), op=MPI.MIN) > exact - 1e-5
+        assert comm.allreduce(int(on_line.sum())) >= (tube.limb_length_cm - 1.0) / 0.3

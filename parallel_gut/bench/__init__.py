@@ -22,11 +22,16 @@ BENCHMARKS = {
     "inflation": "inflation",
     "calibration": "calibration",
     "coupled-convergence": "coupled_convergence",
+    # the mesh levels again, on meshes that resolve the limbs' smallest rest gap
+    "coupled-convergence-facing-edge": ("coupled_convergence", {"facing_edge": True}),
 }
 
 
 def run_benchmark(name: str, out_dir: str, comm, quick: bool = False) -> dict:
     if name not in BENCHMARKS:
         raise ConfigError(f"unknown benchmark {name!r} (known: {', '.join(sorted(BENCHMARKS))})")
-    module = importlib.import_module(f"{__name__}.{BENCHMARKS[name]}")
-    return module.run(out_dir, comm, quick=quick)
+    module_name, options = BENCHMARKS[name], {}
+    if isinstance(module_name, tuple):
+        module_name, options = module_name
+    module = importlib.import_module(f"{__name__}.{module_name}")
+    return module.run(out_dir, comm, quick=quick, **options)

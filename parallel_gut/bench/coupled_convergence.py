@@ -25,6 +25,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from mpi4py import MPI
 
 from parallel_gut import config, simulation
 from parallel_gut.bench.common import prepare, pyplot, save
@@ -74,12 +75,35 @@ def _sets(h: float, dt: float, every: int, length: float, extra=()) -> list[str]
             f"contact.penalty_length_cm={length:g}", *extra]   # 0: the facet size
 
 
-def _run(h, dt, every, length, comm, extra=()) -> Path:
-    folder = WORK / f"h{h:g}-dt{dt:g}-every{every}-L{length:g}{'-quick' if extra else ''}"
+def _run(h, dt, every, length, comm, extra=(), suffix="") -> Path:
+    folder = WORK / f"h{h:g}-dt{dt:g}-every{every}-L{length:g}{suffix}"
     if not (folder / "summary.json").exists():
         simulation.run_scene(config.load(SCENE, _sets(h, dt, every, length, extra)), folder,
                              comm)
     return folder
+
+
+def smallest_rest_gap(h: float, comm, facing_edge: bool) -> float:
+    """The smallest gap the contact search finds at rest between the straight limbs' facing
+    walls, on the ladder's mesh of size ``h`` [cm]: S - 2 R_o = 0.03 cm where a vertex lies
+    on the line of closest approach, more where the nearest vertices are off it."""
+    from parallel_gut import compat
+    from parallel_gut.contact import SelfContact
+    from parallel_gut.mesh import build
+    from parallel_gut.mesh.tags import CONTACT_1, CONTACT_2
+    sets = _sets(h, 0.1, 10, PENALTY_LENGTH_CM,
+                 ("geometry.tube.facing_edge=true",) if facing_edge else ())
+    cfg = config.load(SCENE, sets)
+    domain = build(cfg.geometry, comm)
+    V = compat.function_space(domain.mesh, "Lagrange", 1, shape=(3,))
+    walls = SelfContact(domain.mesh, domain.facet_tags, (CONTACT_1, CONTACT_2), V, cfg.contact,
+                        stiffness_kPa=1.0)
+    x = walls.penalty.positions()
+    smallest = np.inf
+    for pairs in walls.search(x, walls.surface.nodal_normals(x)).surfaces:
+        limb = (pairs.x[:, 1] > 0.5) & (pairs.x[:, 1] < cfg.geometry.tube.limb_length_cm - 0.5)
+        smallest = min(smallest, float(np.min(pairs.g[pairs.ok & limb], initial=np.inf)))
+    return comm.allreduce(smallest, op=MPI.MIN)
 
 
 def _table(folder: Path, name: str):
@@ -172,19 +196,26 @@ def richardson(values: list[float], ratio: float) -> dict:
             "finest_rel_error": _rel(q3, extrapolated), "extrapolated": float(extrapolated)}
 
 
-def run(out_dir, comm, quick: bool = False) -> dict:
+def run(out_dir, comm, quick: bool = False, facing_edge: bool = False) -> dict:
+    """``facing_edge``: the mesh levels only, on meshes with a line of vertices where the
+    limbs' rest gap is smallest (``geometry.tube.facing_edge``), into
+    ``coupled-convergence-facing-edge.json``: whether the contact figures converge once
+    every mesh resolves the rest gap exactly."""
     out = prepare(out_dir, comm)
     extra = ("warmup.duration_s=20", "time.end_time_s=24") if quick else ()
+    suffix = "-quick" if quick else ""
+    if facing_edge:
+        extra, suffix = (*extra, "geometry.tube.facing_edge=true"), suffix + "-edge"
     meshes = (0.5, 0.4) if quick else MESHES
     L = PENALTY_LENGTH_CM
     levels = [(h, 0.1, 10, L) for h in meshes]
     middle = meshes[len(meshes) // 2] if not quick else meshes[0]
-    if not quick:
+    if not (quick or facing_edge):
         levels += [(middle, t["dt_s"], t["mechanics_every"], L) for t in TIME_LEVELS]
         levels += [(middle, 0.1, 10, PENALTY_LEVEL_CM), COARSE_AS_SHIPPED]
     q = {}
     for level in levels:
-        q[level] = v = quantities(_run(*level, comm, extra))
+        q[level] = v = quantities(_run(*level, comm, extra, suffix))
         if comm.rank == 0:
             h, dt, every, length = level
             print(f"bench coupled-convergence: h = {h:g} cm, dt = {dt:g} s, every {every}, "
@@ -212,13 +243,20 @@ def run(out_dir, comm, quick: bool = False) -> dict:
             vals = [q[(h, 0.1, 10, L)][key] for h in meshes[-3:]]
             if all(v is not None for v in vals):
                 rich[key] = richardson(vals, ratio)
+    if facing_edge:    # the rest gap the contact starts from, on either kind of mesh
+        for r in runs:
+            r["smallest_rest_gap_cm"] = smallest_rest_gap(r["mesh_size_cm"], comm, True)
+            r["smallest_rest_gap_without_edge_cm"] = smallest_rest_gap(r["mesh_size_cm"],
+                                                                       comm, False)
     data = {"scene": SCENE, "window_s": finest["window_s"], "meshes_cm": list(meshes),
+            "facing_edge": facing_edge,
             "penalty_length_cm": L, "qois": list(QOIS), "runs": runs, "richardson": rich,
             "note": "every level solves the same penalised problem (K0 = E / penalty_length_cm); "
                     "errors relative to the finest mesh (time and penalty levels: to the "
                     "middle mesh at dt 0.1 s, every 10); wall times are of this machine "
                     "(2 cores, 2 ranks)"}
-    return save(out, "coupled-convergence", data, comm,
+    name = "coupled-convergence-facing-edge" if facing_edge else "coupled-convergence"
+    return save(out, name, data, comm,
                 _figure(runs) if comm.rank == 0 else None)
 
 

@@ -85,6 +85,11 @@ class TubeGeometry:
                                      min_open=True, max=100.0)
     contact_half_angle_deg: float = _f(60.0, "half-angle of the facing-wall strip that forms "
                                        "the contact surfaces [deg]", min=5.0, max=90.0)
+    facing_edge: bool = _f(False, "mesh the line where the two straight limbs face each "
+                           "other most closely (theta = pi/2) as an edge, so that every mesh "
+                           "has contact points exactly where the rest gap is smallest; "
+                           "otherwise that gap depends on where the vertices fall, by up to "
+                           "~h_contact^2 / (4 R) (docs/accuracy.md)")
 
 
 @dataclass

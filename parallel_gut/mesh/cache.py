@@ -37,7 +37,10 @@ def mesh_key(cfg: GeometryConfig) -> str:
                    "zones": [dataclasses.asdict(z) for z in cfg.zones]}
         return "slab-" + hashlib.sha1(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:12]
     import gmsh
-    payload = {"tube": dataclasses.asdict(cfg.tube),
+    tube = dataclasses.asdict(cfg.tube)
+    if not tube["facing_edge"]:     # added later: meshes without it keep their keys
+        del tube["facing_edge"]
+    payload = {"tube": tube,
                "zones": [dataclasses.asdict(z) for z in cfg.zones],
                "gmsh": getattr(gmsh, "__version__", "?"), "format": 2}
     digest = hashlib.sha1(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:12]

@@ -6,7 +6,8 @@ cut at every zone boundary, so each tissue zone is a union of whole gmsh volumes
 carry the zone tag exactly. The outer circle of the cross-section is split into arcs so that
 the strip of wall facing the other limb (half-angle ``contact_half_angle_deg`` about
 theta = pi/2) is a surface of its own on the straight limbs: those strips are the contact
-surfaces. Tags: :mod:`parallel_gut.mesh.tags`.
+surfaces. With ``facing_edge`` the strip is split at theta = pi/2 too, so that a line of
+vertices lies where the limbs' rest gap is smallest. Tags: :mod:`parallel_gut.mesh.tags`.
 """
 from __future__ import annotations
 
@@ -71,7 +72,10 @@ def _sweep(cfg, line, r_out, r_in, half_angle):
         arcs = [occ.addCircleArc(pts[i], centre, pts[(i + 1) % len(pts)]) for i in range(len(pts))]
         return occ.addCurveLoop(arcs)
 
-    outer = ring(r_out, [0.5 * np.pi - half_angle, 0.5 * np.pi + half_angle, 1.5 * np.pi])
+    # The facing strip's edges, and optionally its middle (the line of smallest rest gap).
+    facing = [0.5 * np.pi] if cfg.tube.facing_edge else []
+    outer = ring(r_out, [0.5 * np.pi - half_angle, *facing, 0.5 * np.pi + half_angle,
+                         1.5 * np.pi])
     inner = ring(r_in, [0.0, 2 * np.pi / 3, 4 * np.pi / 3])
     face = occ.addPlaneSurface([outer, inner])
 
