@@ -101,6 +101,8 @@ def smallest_rest_gap(h: float, comm, facing_edge: bool) -> float:
     x = walls.penalty.positions()
     smallest = np.inf
     for pairs in walls.search(x, walls.surface.nodal_normals(x)).surfaces:
+        if pairs.g is None:        # no candidate facets near this rank's points
+            continue
         limb = (pairs.x[:, 1] > 0.5) & (pairs.x[:, 1] < cfg.geometry.tube.limb_length_cm - 0.5)
         smallest = min(smallest, float(np.min(pairs.g[pairs.ok & limb], initial=np.inf)))
     return comm.allreduce(smallest, op=MPI.MIN)
