@@ -111,7 +111,8 @@ def test_facing_edge_puts_contact_points_where_the_rest_gap_is_smallest():
     exact = tube.limb_spacing_cm - 2 * tube.outer_radius_cm
     for pairs in pairing.surfaces:
         straight = (pairs.x[:, 1] > 0.5) & (pairs.x[:, 1] < tube.limb_length_cm - 0.5)
-        gaps = pairs.g[pairs.ok & straight]
+        # (g is None on a rank without candidate facets near its points)
+        gaps = np.zeros(0) if pairs.g is None else pairs.g[pairs.ok & straight]
         # the vertices on the facing line: the gap is exact there, to 1e-5 cm (the gap is
         # measured along the partner facet's normal; the facets tilt by ~h_c / (2 R_o)),
         # against the 0.01 cm between rest and d_tol; and nowhere smaller
