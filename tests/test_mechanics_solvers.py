@@ -260,6 +260,47 @@ def test_contact_with_partner_tangent_keeps_newton_quadratic():
     assert orders and min(orders) > 1.7, (orders, solves)
 
 
+def _resident_MiB() -> float:
+    """This process' resident memory [MiB], after returning freed heap to the system (so that
+    only memory still allocated counts)."""
+    import ctypes
+    import os
+    ctypes.CDLL("libc.so.6").malloc_trim(0)
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+@pytest.mark.mpi
+def test_repeated_contact_solves_do_not_grow_memory():
+    """A run's memory must not grow with its number of solves. The U-tube inflated into
+    self-contact is solved again 30 times at its solution: each solve runs the whole contact
+    loop (searches, residual norms, a Newton solve with its Jacobian and partner tangent).
+    Until petsc4py temporaries were freed explicitly (parallel_gut.solvers.objects) each
+    such solve left at least four vectors of the mechanics state allocated (measured: 0.6 MiB
+    per solve here, and 2.8 GiB per rank by the end of the full preset); now the growth over
+    the 30 solves must stay below one such vector."""
+    from parallel_gut.mechanics import MixedSpaces
+
+    cfg = config.load("mechanics-activation", ["mechanics.prescribed.amplitude=0.0",
+                                               "mechanics.lumen_pressure_kPa=2.5"])
+    comm = MPI.COMM_WORLD
+    domain = build_domain(cfg.geometry, comm)
+    spaces = MixedSpaces(domain.mesh, cfg.mechanics.element)
+    mech = Mechanics(domain, cfg.mechanics, spaces=spaces,
+                     contact=_self_contact(domain, cfg, spaces))
+    mech.set_prescribed_activation(0.0)
+    for _ in range(3):   # into contact; later solves start at the solution
+        report = mech.solve()
+    assert not report.failures and mech.contact.stats()["active_points"] > 0
+    vector_MiB = 8.0 * mech.state.x.array.size / 2**20   # one local state vector
+    before = _resident_MiB()
+    for _ in range(30):
+        report = mech.solve()
+        assert not report.failures and report.pairing_rounds >= 1
+    growth = comm.allreduce(_resident_MiB() - before, op=MPI.MAX)
+    assert growth < vector_MiB, (growth, vector_MiB)
+
+
 def _inflated_into_contact(comm, preset="fieldsplit"):
     """The U-tube of the test above, inflated into self-contact, on ``comm``: probe
     displacements, max |u|, the contact forces on the two strips and the smallest gap."""

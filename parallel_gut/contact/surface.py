@@ -61,6 +61,9 @@ class ContactSurface:
         if self.degree is None:
             raise ValueError("contact supports P1/P2 on triangles and tetrahedra")
         self._checked_spaces: set = set()
+        # nodal_normals' accumulator, made once: a Function made per call would leave its
+        # PETSc vector unfreed (parallel_gut.solvers.objects)
+        self._normal_sum = fem.Function(V)
 
         self.points, self.sub_facets, self.surface_nodes = [], [], []
         sizes = np.concatenate([self._add_surface(tag) for tag in self.surface_tags])
@@ -155,7 +158,8 @@ class ContactSurface:
     def nodal_normals(self, x):
         """Unit outward normals at every local dof of both surfaces at positions ``x``
         (n_local, gdim): sums of adjacent sub-facet area vectors over all ranks."""
-        acc = fem.Function(self.V)
+        acc = self._normal_sum
+        acc.x.array[:] = 0.0
         arr = acc.x.array.reshape(-1, self.gdim)
         for sub in self.sub_facets:
             if len(sub):
@@ -163,6 +167,6 @@ class ContactSurface:
                 for j in range(sub.shape[1]):
                     np.add.at(arr, sub[:, j], area)
         ghost_sum(acc)
-        arr = acc.x.array.reshape(-1, self.gdim)[: self.n_local]
+        arr = acc.x.array.reshape(-1, self.gdim)[: self.n_local].copy()
         norm = np.linalg.norm(arr, axis=1)
         return arr / np.where(norm > 0, norm, 1.0)[:, None]

@@ -30,6 +30,7 @@ from parallel_gut.config import EPConfig
 from parallel_gut.ep.stimulus import region_weights
 from parallel_gut.mesh.domain import Domain
 from parallel_gut.mesh.tags import ZONE_ID
+from parallel_gut.solvers.objects import destroy
 
 FIELDS = ("smc_potential", "smc_recovery", "icc_potential", "icc_recovery")
 
@@ -155,11 +156,12 @@ class Electrophysiology:
 
     def l2_norm_nodal(self, values: np.ndarray) -> float:
         """L2 norm of a nodal P1 field given by its owned values."""
-        v = self.M0.createVecRight()
+        v, w = self.M0.createVecs()
         v.array[:] = values
-        w = v.duplicate()
         self.M0.mult(v, w)
-        return float(np.sqrt(max(v.dot(w), 0.0)))
+        norm = float(np.sqrt(max(v.dot(w), 0.0)))
+        destroy(v, w)  # temporaries are not freed by garbage collection
+        return norm
 
 
 def _kron_components(A0: PETSc.Mat, weights: np.ndarray) -> PETSc.Mat:

@@ -64,6 +64,10 @@ class SNESProblem:
         self.b = fem.petsc.create_vector(self.L)
         self.A = fem.petsc.create_matrix(self.a)
         self.x = compat.petsc_vec(state).copy()
+        # Work vectors made once: a temporary per call would never be freed
+        # (parallel_gut.solvers.objects).
+        self._start = self.x.duplicate()                     # solve's restart point
+        self._work = (self.x.duplicate(), self.b.duplicate())   # residual_norm's
         self.P = self.M_pc = self._M_in_P = None
         self._P_nnz = None
         if pc_addition is not None:  # assembled once; BC rows/columns zero
@@ -167,8 +171,8 @@ class SNESProblem:
 
     def residual_norm(self) -> float:
         """||F|| at the current state (does not change the state)."""
-        saved = compat.petsc_vec(self.state).copy()
-        b = self.b.duplicate()
+        saved, b = self._work
+        compat.petsc_vec(self.state).copy(saved)
         self._residual(self.snes, saved, b)
         norm = b.norm()
         saved.copy(compat.petsc_vec(self.state))
@@ -185,7 +189,8 @@ class SNESProblem:
         are the converged attempt's)."""
         vec = compat.petsc_vec(self.state)
         vec.copy(self.x)
-        start = self.x.copy()
+        start = self._start
+        self.x.copy(start)
         result = self._newton()
         lag_key = self.prefix + "snes_lag_preconditioner"
         lag = PETSc.Options().getInt(lag_key, 1)
