@@ -105,14 +105,13 @@ def test_facing_edge_puts_contact_points_where_the_rest_gap_is_smallest():
     V = compat.function_space(domain.mesh, "Lagrange", 1, shape=(3,))
     walls = SelfContact(domain.mesh, domain.facet_tags, (tags.CONTACT_1, tags.CONTACT_2), V,
                         ContactConfig(search_radius_cm=0.5), 15.0)
-    x = walls.penalty.positions()
-    pairing = walls.search(x, walls.surface.nodal_normals(x))
     comm = domain.comm
     exact = tube.limb_spacing_cm - 2 * tube.outer_radius_cm
+    pairing = walls.rest_pairing()
+    assert len(pairing.surfaces) == 2   # the search ran (it skips surfaces out of reach)
     for pairs in pairing.surfaces:
-        straight = (pairs.x[:, 1] > 0.5) & (pairs.x[:, 1] < tube.limb_length_cm - 0.5)
-        # (g is None on a rank without candidate facets near its points)
-        gaps = np.zeros(0) if pairs.g is None else pairs.g[pairs.ok & straight]
+        x, gaps = pairs.paired()
+        gaps = gaps[(x[:, 1] > 0.5) & (x[:, 1] < tube.limb_length_cm - 0.5)]  # straight limbs
         # the vertices on the facing line: the gap is exact there, to 1e-5 cm (the gap is
         # measured along the partner facet's normal; the facets tilt by ~h_c / (2 R_o)),
         # against the 0.01 cm between rest and d_tol; and nowhere smaller

@@ -98,13 +98,11 @@ def smallest_rest_gap(h: float, comm, facing_edge: bool) -> float:
     V = compat.function_space(domain.mesh, "Lagrange", 1, shape=(3,))
     walls = SelfContact(domain.mesh, domain.facet_tags, (CONTACT_1, CONTACT_2), V, cfg.contact,
                         stiffness_kPa=1.0)
-    x = walls.penalty.positions()
     smallest = np.inf
-    for pairs in walls.search(x, walls.surface.nodal_normals(x)).surfaces:
-        if pairs.g is None:        # no candidate facets near this rank's points
-            continue
-        limb = (pairs.x[:, 1] > 0.5) & (pairs.x[:, 1] < cfg.geometry.tube.limb_length_cm - 0.5)
-        smallest = min(smallest, float(np.min(pairs.g[pairs.ok & limb], initial=np.inf)))
+    for pairs in walls.rest_pairing().surfaces:
+        x, g = pairs.paired()
+        limb = (x[:, 1] > 0.5) & (x[:, 1] < cfg.geometry.tube.limb_length_cm - 0.5)
+        smallest = min(smallest, float(np.min(g[limb], initial=np.inf)))
     return comm.allreduce(smallest, op=MPI.MIN)
 
 

@@ -42,6 +42,13 @@ class SurfacePairs:
     n: np.ndarray | None   # partner normals
     g: np.ndarray | None   # signed gaps
 
+    def paired(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (n, gdim) and gaps (n,) of the paired points; empty on a rank whose
+        points had no candidate facets (``g`` None)."""
+        if self.g is None:
+            return self.x[:0], np.zeros(0)
+        return self.x[self.ok], self.g[self.ok]
+
 
 @dataclass
 class Pairing:

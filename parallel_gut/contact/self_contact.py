@@ -137,6 +137,14 @@ class SelfContact:
                 self.bond.refresh(displacement)
         self._last = {name: self.timer.total(name) - totals[name] for name in PHASES}
 
+    def rest_pairing(self) -> Pairing:
+        """The search at u = 0, without changing the contact's state (the pairing of the
+        last :meth:`update` stays; the search's counters count it); collective. E.g. the
+        rest gaps a mesh resolves: ``pairs.paired()`` for each of its ``surfaces``."""
+        x = self.surface.X
+        pairing = self.search(x, self.surface.nodal_normals(x))
+        return pairing if pairing is not None else Pairing.empty(self.gdim)
+
     def _mark_all_unpaired(self, normals) -> None:
         x = self.penalty.positions()
         for pts in self.surface.points:
