@@ -1,7 +1,8 @@
 """What a scene records at each output time, and the results it reports at the end.
 
 The :class:`Recorder` owns the probes (point values of u_s, u and p), the XDMF field list, the
-mechanics/contact diagnostics history and their peaks. It reads the models through their
+mechanics/contact diagnostics history (at outputs) and the peaks of peak |u|, smallest gap,
+contact pressure and force (over every mechanics solve: :meth:`Recorder.sample_peaks`). It reads the models through their
 public outputs and hands the numbers to :class:`parallel_gut.io.output.RunOutput`, the only
 writer; :meth:`results` turns the series into the ``results`` table of ``summary.json``.
 
@@ -160,12 +161,13 @@ class Recorder:
         self.coupled.append(coupled)
 
     def _diagnostics(self, t: float, report) -> dict:
-        mech, contact, peaks = self.mechanics, self.contact, self.peaks
+        mech, contact = self.mechanics, self.contact
         entry = {"t_s": float(t), "max_displacement_cm": mech.max_displacement(),
                  "volume_defect": mech.volume_change()}
         if report is not None:
             entry.update(newton_its=report.newton_its, cutbacks=report.cutbacks,
                          krylov_its_per_newton=report.krylov_its_per_newton)
+        st = None
         if contact is not None:
             st = contact.stats()
             entry.update(smallest_gap_cm=st["smallest_gap_cm"],
@@ -173,16 +175,29 @@ class Recorder:
                          max_contact_pressure_kPa=st["max_pressure_kPa"],
                          active_contact_points=st["active_points"],
                          contact_force_kPa_cm2=_contact_force(st))
+        self._fold_peaks(entry["max_displacement_cm"], st)
+        self._flag_violations(t, entry, st["h_cm"] if contact is not None else None)
+        return entry
+
+    def sample_peaks(self) -> None:
+        """Fold the state after a mechanics solve between outputs into the peaks (peak |u|,
+        smallest gap, peak contact pressure and force); collective. The extremes are then
+        those of every solve, not of the output grid: a contact event lasts a few seconds,
+        and at 1 s outputs its sampled peak would depend on where the grid falls."""
+        if self.mechanics is not None and self.mechanics.stats()["steps"] > 0:
+            self._fold_peaks(self.mechanics.max_displacement(),
+                             self.contact.stats() if self.contact is not None else None)
+
+    def _fold_peaks(self, max_displacement: float, contact_stats: dict | None) -> None:
+        peaks, st = self.peaks, contact_stats
+        if st is not None:
             if st["smallest_gap_cm"] is not None:
                 peaks["smallest_gap_cm"] = min(peaks["smallest_gap_cm"], st["smallest_gap_cm"])
             peaks["peak_contact_pressure_kPa"] = max(peaks["peak_contact_pressure_kPa"],
                                                      st["max_pressure_kPa"])
             peaks["peak_contact_force_kPa_cm2"] = max(peaks["peak_contact_force_kPa_cm2"],
-                                                      entry["contact_force_kPa_cm2"])
-        peaks["peak_displacement_cm"] = max(peaks["peak_displacement_cm"],
-                                            entry["max_displacement_cm"])
-        self._flag_violations(t, entry, st["h_cm"] if contact is not None else None)
-        return entry
+                                                      _contact_force(st))
+        peaks["peak_displacement_cm"] = max(peaks["peak_displacement_cm"], max_displacement)
 
     def _flag_violations(self, t: float, entry: dict, h_cm) -> None:
         """Compare the diagnostics ``entry`` with the stated tolerances (module docstring);

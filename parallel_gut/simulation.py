@@ -132,9 +132,12 @@ def advance(sim: Simulation, t: float, t_output: float, stop=None):
         #    springs and self-contact -- only when the activation moved.
         if sim.mechanics is not None:
             with sim.timer.phase("mechanics"):
-                report = _mechanics_step(sim, t, t_mech) or report
+                solved = _mechanics_step(sim, t, t_mech)
+            report = solved or report
         with sim.timer.phase("output"):
             sim.recorder.trace(t_mech, mechanics=sim.mechanics is not None)
+            if sim.mechanics is not None and solved is not None and t_mech < t_output - 1e-12:
+                sim.recorder.sample_peaks()     # (at t_output, record() takes them)
         t = t_mech
         if stop is not None and t < t_output - 1e-12 and stop():
             break

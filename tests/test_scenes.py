@@ -65,6 +65,37 @@ def test_traces_resolve_every_ep_step_and_agree_with_the_outputs(runs):
         assert len(match) == 1 and np.array_equal(match[0, 1:], row[1:])
 
 
+def test_peaks_are_taken_at_every_mechanics_solve(tmp_path, monkeypatch):
+    """With the mechanics solved every 0.2 s and outputs every 2 s, the reported peaks (|u|,
+    contact pressure and force, smallest gap) are the extremes over every solve, not over
+    the outputs: a contact event lasts a few seconds, so output-grid peaks would depend on
+    where the grid falls. (Fails on the output-grid peaks of earlier versions.)"""
+    from parallel_gut.mechanics import Mechanics
+    solves = []
+    plain = Mechanics.solve
+
+    def logged(self, *args, **kwargs):
+        report = plain(self, *args, **kwargs)
+        st = self.contact.stats()
+        solves.append((self.max_displacement(), st["max_pressure_kPa"],
+                       0.5 * sum(st["contact_force_norm"]),   # both sides' mean
+                       st["smallest_gap_cm"]))
+        return report
+    monkeypatch.setattr(Mechanics, "solve", logged)
+    summary = _run("mesentery", tmp_path / "run", ["coupling.mechanics_every=2",
+                                                    "time.output_interval_s=2.0"])
+    res = summary["results"]
+    u, p, force, gap = (np.array([np.nan if v is None else v for v in col])
+                        for col in zip(*solves))
+    assert len(solves) > 2 * len(res["mechanics"]["history"])  # most solves between outputs
+    assert res["peak_displacement_cm"] == pytest.approx(u.max(), rel=1e-12)
+    assert res["peak_contact_pressure_kPa"] == pytest.approx(p.max(), rel=1e-12)
+    assert res["peak_contact_force_kPa_cm2"] == pytest.approx(force.max(), rel=1e-12)
+    assert res["smallest_gap_cm"] == pytest.approx(np.nanmin(gap), rel=1e-12)
+    # here the peak falls between outputs (this short window has no pressed contact points)
+    assert u.max() > max(h["max_displacement_cm"] for h in res["mechanics"]["history"])
+
+
 def test_adhesion_keeps_the_walls_closer_in_the_band(runs):
     """The adhesion springs hold the band: the facing walls there move apart less than in
     the healthy tube (paper: the surfaces stay in contact)."""

@@ -24,6 +24,7 @@ BENCHMARKS = {
     "coupled-convergence": "coupled_convergence",
     # the mesh levels again, on meshes that resolve the limbs' smallest rest gap
     "coupled-convergence-facing-edge": ("coupled_convergence", {"facing_edge": True}),
+    "coupled-convergence-every2": ("coupled_convergence", {"mechanics_every": 2}),
 }
 
 

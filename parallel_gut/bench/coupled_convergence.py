@@ -196,21 +196,28 @@ def richardson(values: list[float], ratio: float) -> dict:
             "finest_rel_error": _rel(q3, extrapolated), "extrapolated": float(extrapolated)}
 
 
-def run(out_dir, comm, quick: bool = False, facing_edge: bool = False) -> dict:
+def run(out_dir, comm, quick: bool = False, facing_edge: bool = False,
+        mechanics_every: int = 10) -> dict:
     """``facing_edge``: the mesh levels only, on meshes with a line of vertices where the
     limbs' rest gap is smallest (``geometry.tube.facing_edge``), into
     ``coupled-convergence-facing-edge.json``: whether the contact figures converge once
-    every mesh resolves the rest gap exactly."""
+    every mesh resolves the rest gap exactly. ``mechanics_every`` < 10: the mesh levels
+    with the mechanics solved that often (0.1 s EP steps; outputs still every 1 s, the
+    peaks taken at every solve), plus the middle mesh at half that interval, into
+    ``coupled-convergence-every<N>.json``: whether the contact extremes converge once their
+    events are resolved in time."""
     out = prepare(out_dir, comm)
     extra = ("warmup.duration_s=20", "time.end_time_s=24") if quick else ()
     suffix = "-quick" if quick else ""
     if facing_edge:
         extra, suffix = (*extra, "geometry.tube.facing_edge=true"), suffix + "-edge"
     meshes = (0.5, 0.4) if quick else MESHES
-    L = PENALTY_LENGTH_CM
-    levels = [(h, 0.1, 10, L) for h in meshes]
+    L, every = PENALTY_LENGTH_CM, mechanics_every
+    levels = [(h, 0.1, every, L) for h in meshes]
     middle = meshes[len(meshes) // 2] if not quick else meshes[0]
-    if not (quick or facing_edge):
+    if every != 10 and every > 1:
+        levels.append((middle, 0.1, every // 2, L))
+    if not (quick or facing_edge or every != 10):
         levels += [(middle, t["dt_s"], t["mechanics_every"], L) for t in TIME_LEVELS]
         levels += [(middle, 0.1, 10, PENALTY_LEVEL_CM), COARSE_AS_SHIPPED]
     q = {}
@@ -221,17 +228,17 @@ def run(out_dir, comm, quick: bool = False, facing_edge: bool = False) -> dict:
             print(f"bench coupled-convergence: h = {h:g} cm, dt = {dt:g} s, every {every}, "
                   f"L = {length:g} cm: peak |u| {v['peak_displacement']:.4f} cm, wall "
                   f"{v['wall_s']:.0f} s", flush=True)
-    finest = q[(meshes[-1], 0.1, 10, L)]
+    finest = q[(meshes[-1], 0.1, every, L)]
     runs = []
-    for (h, dt, every, length), v in q.items():
+    for (h, dt, level_every, length), v in q.items():
         # the mesh levels and the coarse preset as shipped against the finest mesh, the
         # time and penalty levels against the middle mesh they vary
-        against_finest = (dt, every) == (0.1, 10) and length in (L, 0.0)
-        ref = finest if against_finest else q[(middle, 0.1, 10, L)]
-        runs.append({"mesh_size_cm": h, "dt_s": dt, "mechanics_every": every,
+        against_finest = (dt, level_every) == (0.1, every) and length in (L, 0.0)
+        ref = finest if against_finest else q[(middle, 0.1, every, L)]
+        runs.append({"mesh_size_cm": h, "dt_s": dt, "mechanics_every": level_every,
                      "penalty_length_cm": length, "K0_kPa_per_cm": v["K0"],
                      "reference": "finest mesh" if ref is finest else
-                     f"h = {middle:g}, dt 0.1, every 10, L {L:g}",
+                     f"h = {middle:g}, dt 0.1, every {every}, L {L:g}",
                      "dofs": v["dofs"], "wall_s": v["wall_s"], "peak_rss_MiB": v["peak_rss_MiB"],
                      "newton_its": v["newton_its"],
                      "values": {k: v[k] for k in SCALARS},
@@ -240,7 +247,7 @@ def run(out_dir, comm, quick: bool = False, facing_edge: bool = False) -> dict:
     if len(meshes) >= 3:
         ratio = meshes[-2] / meshes[-1]
         for key in SCALARS:
-            vals = [q[(h, 0.1, 10, L)][key] for h in meshes[-3:]]
+            vals = [q[(h, 0.1, every, L)][key] for h in meshes[-3:]]
             if all(v is not None for v in vals):
                 rich[key] = richardson(vals, ratio)
     if facing_edge:    # the rest gap the contact starts from, on either kind of mesh
@@ -249,13 +256,16 @@ def run(out_dir, comm, quick: bool = False, facing_edge: bool = False) -> dict:
             r["smallest_rest_gap_without_edge_cm"] = smallest_rest_gap(r["mesh_size_cm"],
                                                                        comm, False)
     data = {"scene": SCENE, "window_s": finest["window_s"], "meshes_cm": list(meshes),
-            "facing_edge": facing_edge,
+            "facing_edge": facing_edge, "mechanics_every": every,
+            "peaks_sampled": "at every mechanics solve",
             "penalty_length_cm": L, "qois": list(QOIS), "runs": runs, "richardson": rich,
             "note": "every level solves the same penalised problem (K0 = E / penalty_length_cm); "
                     "errors relative to the finest mesh (time and penalty levels: to the "
-                    "middle mesh at dt 0.1 s, every 10); wall times are of this machine "
+                    f"middle mesh at dt 0.1 s, every {every}); wall times are of this machine "
                     "(2 cores, 2 ranks)"}
     name = "coupled-convergence-facing-edge" if facing_edge else "coupled-convergence"
+    if every != 10:
+        name += f"-every{every}"
     return save(out, name, data, comm,
                 _figure(runs) if comm.rank == 0 else None)
 
