@@ -276,9 +276,9 @@ def test_repeated_contact_solves_do_not_grow_memory():
     self-contact is solved again 30 times at its solution: each solve runs the whole contact
     loop (searches, residual norms, a Newton solve with its Jacobian and partner tangent).
     Until petsc4py temporaries were freed explicitly (parallel_gut.solvers.objects) each
-    such solve left at least four vectors of the mechanics state allocated (measured: 0.6 MiB
-    per solve here, and 2.8 GiB per rank by the end of the full preset); now the growth over
-    the 30 solves must stay below one such vector."""
+    such solve left at least four vectors of the mechanics state allocated (measured: 19.4
+    MiB over the 30 solves, against 0.12 MiB for one vector); now the growth over the 30
+    solves must stay below one such vector."""
     from parallel_gut.mechanics import MixedSpaces
 
     cfg = config.load("mechanics-activation", ["mechanics.prescribed.amplitude=0.0",
