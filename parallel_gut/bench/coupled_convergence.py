@@ -255,7 +255,10 @@ def run(out_dir, comm, quick: bool = False, facing_edge: bool = False,
             r["smallest_rest_gap_cm"] = smallest_rest_gap(r["mesh_size_cm"], comm, True)
             r["smallest_rest_gap_without_edge_cm"] = smallest_rest_gap(r["mesh_size_cm"],
                                                                        comm, False)
+    data_conditioning = conditioning([q[(h, 0.1, every, L)] for h in meshes], meshes,
+                                     config.load(SCENE, []).contact.d_tol_cm)
     data = {"scene": SCENE, "window_s": finest["window_s"], "meshes_cm": list(meshes),
+            "conditioning": data_conditioning,
             "facing_edge": facing_edge, "mechanics_every": every,
             "peaks_sampled": "at every mechanics solve",
             "penalty_length_cm": L, "qois": list(QOIS), "runs": runs, "richardson": rich,
@@ -267,10 +270,32 @@ def run(out_dir, comm, quick: bool = False, facing_edge: bool = False,
     if every != 10:
         name += f"-every{every}"
     return save(out, name, data, comm,
-                _figure(runs) if comm.rank == 0 else None)
+                _figure(runs, every) if comm.rank == 0 else None)
 
 
-def _figure(runs):
+def conditioning(levels: list[dict], meshes, d_tol: float) -> dict:
+    """Why the contact figures converge slower than the displacement: every one of them is
+    set by how far the walls press into the penalty band, the overlap d_tol - g_min
+    (p_max = K0 x overlap; the force grows with overlap and patch), a small difference of
+    the walls' large displacements. Per mesh level: the overlap [cm], and against the
+    finest level the change of the overlap and of peak |u| [cm], and the overlap's change
+    as a fraction of the finest overlap (what the relative errors of the smallest gap's
+    band, of the peak pressure and of the force inherit)."""
+    finest = levels[-1]
+    rows = []
+    for h, v in zip(meshes, levels):
+        if v["smallest_gap"] is None or finest["smallest_gap"] is None:
+            continue
+        overlap, ref = d_tol - v["smallest_gap"], d_tol - finest["smallest_gap"]
+        rows.append({"mesh_size_cm": h, "overlap_cm": overlap,
+                     "overlap_change_cm": abs(overlap - ref),
+                     "peak_displacement_change_cm": abs(v["peak_displacement"]
+                                                        - finest["peak_displacement"]),
+                     "overlap_change_rel": abs(overlap - ref) / ref if ref > 0 else None})
+    return {"d_tol_cm": d_tol, "levels": rows}
+
+
+def _figure(runs, every: int = 10):
     plt = pyplot()
     fig, axes = plt.subplots(2, 5, figsize=(19, 7), sharex=True)
 
@@ -279,7 +304,7 @@ def _figure(runs):
             return "coarse preset"
         if r["penalty_length_cm"] != PENALTY_LENGTH_CM:
             return "penalty"
-        return "mesh" if (r["dt_s"], r["mechanics_every"]) == (0.1, 10) else "time"
+        return "mesh" if (r["dt_s"], r["mechanics_every"]) == (0.1, every) else "time"
 
     for ax, key in zip(axes.ravel(), QOIS):
         for kind, marker in (("mesh", "o-"), ("time", "s"), ("penalty", "^"),
