@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from parallel_gut.bench.coupled_convergence import _series_l2, richardson
+from parallel_gut.bench.coupled_convergence import _series_l2, conditioning, richardson
 
 
 def test_richardson_recovers_order_and_limit():
@@ -38,3 +38,24 @@ def test_series_error_on_the_common_output_times():
                 / np.linalg.norm(np.sin(common) + 2.0))
     assert abs(_series_l2(t, run, t_ref, ref) - expected) < 1e-14
     assert _series_l2(t, np.zeros_like(t), t_ref, np.zeros_like(t_ref)) is None
+
+
+def test_conditioning_table_of_a_penalty_contact():
+    """With p_max = K0 (d_tol - g_min), the overlap's relative change is the peak pressure's
+    relative change, and two facing cylinders of radius R press over |y| < sqrt(R overlap):
+    a strip 2 sqrt(R overlap) wide, so many facets of the given contact size."""
+    K0, d_tol, R = 100.0, 0.02, 1.0
+    pressures, sizes = (1.4, 1.7, 1.8), (0.143, 0.1, 0.07)
+    levels = [{"smallest_gap": d_tol - p / K0, "peak_displacement": 0.85 + 0.01 * k,
+               "peak_contact_pressure": p} for k, p in enumerate(pressures)]
+    rows = conditioning(levels, [0.2] * 3, d_tol, R, contact_sizes=sizes)["levels"]
+    for row, p, hc in zip(rows, pressures, sizes):
+        assert abs(row["overlap_cm"] - p / K0) < 1e-15
+        assert abs(row["overlap_change_rel"] - abs(p - 1.8) / 1.8) < 1e-12
+        half = np.sqrt(R * p / K0)
+        assert abs(row["pressed_half_width_cm"] - half) < 1e-15
+        assert abs(row["contact_facets_across"] - 2 * half / hc) < 1e-12
+    assert abs(rows[0]["peak_displacement_change_cm"] - 0.02) < 1e-12
+    # without contact sizes: the ladder's own, CONTACT_RATIO x h
+    ladder = conditioning(levels, [0.35, 0.25, 0.2], d_tol, R)["levels"]
+    assert [r["contact_mesh_size_cm"] for r in ladder] == [0.25, 0.179, 0.143]

@@ -24,7 +24,11 @@ BENCHMARKS = {
     "coupled-convergence": "coupled_convergence",
     # the mesh levels again, on meshes that resolve the limbs' smallest rest gap
     "coupled-convergence-facing-edge": ("coupled_convergence", {"facing_edge": True}),
-    "coupled-convergence-every2": ("coupled_convergence", {"mechanics_every": 2}),
+    # the mechanics every 0.2 s, its peaks at every solve: the time sampling of the peaks
+    "coupled-convergence-every2": ("coupled_convergence", {"mechanics_every": 2,
+                                                           "meshes": (0.35, 0.25, 0.2)}),
+    # the contact facets alone refined at the medium mesh: the pressed strip's resolution
+    "contact-resolution": ("coupled_convergence", {"contact_sizes": ()}),
 }
 
 

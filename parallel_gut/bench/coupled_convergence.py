@@ -60,6 +60,12 @@ SCALARS = ("peak_displacement", "smallest_gap", "peak_contact_pressure", "peak_c
            "wave_delay", "volume_defect")
 
 
+#: the medium preset's mesh size [cm], where the time, penalty and contact-size levels are
+MEDIUM_CM = 0.2
+#: ``bench contact-resolution``: the contact facet sizes at the medium mesh -- the medium
+#: preset's own (CONTACT_RATIO x 0.2 = 0.143 cm) and finer, the bulk mesh unchanged
+CONTACT_SIZES = (0.143, 0.1, 0.07)
+
 #: the window: the first 11 s of the scene's coupled window (its first full proximal
 #: contraction with contact events); the whole 35 s window at 0.15 cm would not fit here
 WINDOW_S = 11.0
@@ -197,7 +203,7 @@ def richardson(values: list[float], ratio: float) -> dict:
 
 
 def run(out_dir, comm, quick: bool = False, facing_edge: bool = False,
-        mechanics_every: int = 10) -> dict:
+        mechanics_every: int = 10, meshes=MESHES, contact_sizes=None) -> dict:
     """``facing_edge``: the mesh levels only, on meshes with a line of vertices where the
     limbs' rest gap is smallest (``geometry.tube.facing_edge``), into
     ``coupled-convergence-facing-edge.json``: whether the contact figures converge once
@@ -205,16 +211,20 @@ def run(out_dir, comm, quick: bool = False, facing_edge: bool = False,
     with the mechanics solved that often (0.1 s EP steps; outputs still every 1 s, the
     peaks taken at every solve), plus the middle mesh at half that interval, into
     ``coupled-convergence-every<N>.json``: whether the contact extremes converge once their
-    events are resolved in time."""
+    events are resolved in time. ``meshes``: the mesh levels. ``contact_sizes``: instead,
+    the contact facet size alone refined at the medium mesh (:func:`run_contact_sizes`)."""
+    if contact_sizes is not None:      # () = CONTACT_SIZES
+        return run_contact_sizes(out_dir, comm, tuple(contact_sizes) or CONTACT_SIZES, quick)
     out = prepare(out_dir, comm)
     extra = ("warmup.duration_s=20", "time.end_time_s=24") if quick else ()
     suffix = "-quick" if quick else ""
     if facing_edge:
         extra, suffix = (*extra, "geometry.tube.facing_edge=true"), suffix + "-edge"
-    meshes = (0.5, 0.4) if quick else MESHES
+    meshes = (0.5, 0.4) if quick else tuple(meshes)
     L, every = PENALTY_LENGTH_CM, mechanics_every
     levels = [(h, 0.1, every, L) for h in meshes]
-    middle = meshes[len(meshes) // 2] if not quick else meshes[0]
+    # the time and penalty levels at the medium preset's mesh
+    middle = MEDIUM_CM if MEDIUM_CM in meshes else meshes[len(meshes) // 2]
     if every != 10 and every > 1:
         levels.append((middle, 0.1, every // 2, L))
     if not (quick or facing_edge or every != 10):
@@ -255,8 +265,9 @@ def run(out_dir, comm, quick: bool = False, facing_edge: bool = False,
             r["smallest_rest_gap_cm"] = smallest_rest_gap(r["mesh_size_cm"], comm, True)
             r["smallest_rest_gap_without_edge_cm"] = smallest_rest_gap(r["mesh_size_cm"],
                                                                        comm, False)
+    scene = config.load(SCENE, [])
     data_conditioning = conditioning([q[(h, 0.1, every, L)] for h in meshes], meshes,
-                                     config.load(SCENE, []).contact.d_tol_cm)
+                                     scene.contact.d_tol_cm, scene.geometry.tube.outer_radius_cm)
     data = {"scene": SCENE, "window_s": finest["window_s"], "meshes_cm": list(meshes),
             "conditioning": data_conditioning,
             "facing_edge": facing_edge, "mechanics_every": every,
@@ -273,21 +284,96 @@ def run(out_dir, comm, quick: bool = False, facing_edge: bool = False,
                 _figure(runs, every) if comm.rank == 0 else None)
 
 
-def conditioning(levels: list[dict], meshes, d_tol: float) -> dict:
+def run_contact_sizes(out_dir, comm, contact_sizes=CONTACT_SIZES, quick: bool = False) -> dict:
+    """``bench contact-resolution``: the medium mesh (0.2 cm) with only the contact facet
+    size refined, into ``contact-resolution.json``. The pressed strip across the facing
+    walls is 0.23-0.27 cm wide on the mesh ladder (:func:`conditioning`), one to two and a
+    half contact facets: if its resolution is what keeps the contact figures from
+    converging, they converge here, at fixed bulk mesh, as the strip gets more facets."""
+    out = prepare(out_dir, comm)
+    h, L = (0.5, PENALTY_LENGTH_CM) if quick else (MEDIUM_CM, PENALTY_LENGTH_CM)
+    extra = ("warmup.duration_s=20", "time.end_time_s=24") if quick else ()
+    sizes = (0.35, 0.25) if quick else tuple(contact_sizes)
+    q = {}
+    for hc in sizes:
+        folder = _run(h, 0.1, 10, L, comm,
+                      (*extra, f"geometry.tube.contact_mesh_size_cm={hc:g}"),
+                      f"-hc{hc:g}" + ("-quick" if quick else ""))
+        q[hc] = v = quantities(folder)
+        if comm.rank == 0:
+            print(f"bench contact-resolution: h = {h:g} cm, contact {hc:g} cm: peak pressure "
+                  f"{v['peak_contact_pressure']:.4f} kPa, wall {v['wall_s']:.0f} s", flush=True)
+    finest = q[sizes[-1]]
+    runs = [{"mesh_size_cm": h, "contact_mesh_size_cm": hc, "dt_s": 0.1, "mechanics_every": 10,
+             "penalty_length_cm": L, "K0_kPa_per_cm": v["K0"],
+             "reference": f"contact facets {sizes[-1]:g} cm",
+             "dofs": v["dofs"], "wall_s": v["wall_s"], "peak_rss_MiB": v["peak_rss_MiB"],
+             "newton_its": v["newton_its"], "values": {k: v[k] for k in SCALARS},
+             "errors": errors(v, finest) if v is not finest else None}
+            for hc, v in q.items()]
+    scene = config.load(SCENE, [])
+    table = conditioning([q[hc] for hc in sizes], [h] * len(sizes), scene.contact.d_tol_cm,
+                         scene.geometry.tube.outer_radius_cm, contact_sizes=sizes)
+    data = {"scene": SCENE, "window_s": finest["window_s"], "mesh_size_cm": h,
+            "contact_sizes_cm": list(sizes), "penalty_length_cm": L, "qois": list(QOIS),
+            "runs": runs, "conditioning": table,
+            "note": "the bulk mesh fixed at the medium preset's 0.2 cm, the contact facets "
+                    "refined; errors relative to the finest contact size; one penalised "
+                    "problem (K0 = E / penalty_length_cm); wall times of this machine (2 "
+                    "cores, 2 ranks), the EP warm-up of each new mesh included"}
+    return save(out, "contact-resolution", data, comm,
+                _contact_figure(runs) if comm.rank == 0 else None)
+
+
+def _contact_figure(runs):
+    plt = pyplot()
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4))
+    hc = [r["contact_mesh_size_cm"] for r in runs]
+    for key in ("peak_contact_pressure", "peak_contact_force", "peak_displacement"):
+        vals = [r["values"][key] for r in runs]
+        left.plot(hc, np.array(vals) / vals[-1], "o-", label=key.replace("_", " "))
+    left.set_xlabel("contact facet size [cm]")
+    left.set_ylabel("value / finest")
+    left.invert_xaxis()
+    left.legend(fontsize=7)
+    sel = [r for r in runs if r["errors"]]
+    for key in ("peak_contact_pressure", "peak_contact_force", "contact_force_l2",
+                "peak_displacement"):
+        pts = [(r["wall_s"], r["errors"][key]) for r in sel if r["errors"].get(key)]
+        if pts:
+            right.loglog(*zip(*pts), "o-", label=key.replace("_", " "))
+    right.axhline(0.05, color="grey", ls=":", lw=0.8)
+    right.set_xlabel("wall time [s]")
+    right.set_ylabel("relative error against the finest")
+    right.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def conditioning(levels: list[dict], meshes, d_tol: float, radius: float,
+                 contact_sizes=None) -> dict:
     """Why the contact figures converge slower than the displacement: every one of them is
     set by how far the walls press into the penalty band, the overlap d_tol - g_min
     (p_max = K0 x overlap; the force grows with overlap and patch), a small difference of
     the walls' large displacements. Per mesh level: the overlap [cm], and against the
     finest level the change of the overlap and of peak |u| [cm], and the overlap's change
     as a fraction of the finest overlap (what the relative errors of the smallest gap's
-    band, of the peak pressure and of the force inherit)."""
+    band, of the peak pressure and of the force inherit). And how many contact facets the
+    pressed strip is wide: two facing cylinders of radius R have the gap g_min + y^2 / R at
+    a distance y across the line of closest approach, so the penalty presses where
+    y < sqrt(R x overlap) (rest geometry; the contracted walls are flatter, so this is a
+    lower bound of the width)."""
     finest = levels[-1]
     rows = []
-    for h, v in zip(meshes, levels):
+    contact_sizes = contact_sizes or [round(CONTACT_RATIO * h, 3) for h in meshes]
+    for h, contact_h, v in zip(meshes, contact_sizes, levels):
         if v["smallest_gap"] is None or finest["smallest_gap"] is None:
             continue
         overlap, ref = d_tol - v["smallest_gap"], d_tol - finest["smallest_gap"]
-        rows.append({"mesh_size_cm": h, "overlap_cm": overlap,
+        half_width = float(np.sqrt(radius * max(overlap, 0.0)))
+        rows.append({"mesh_size_cm": h, "contact_mesh_size_cm": contact_h,
+                     "overlap_cm": overlap, "pressed_half_width_cm": half_width,
+                     "contact_facets_across": 2.0 * half_width / contact_h,
                      "overlap_change_cm": abs(overlap - ref),
                      "peak_displacement_change_cm": abs(v["peak_displacement"]
                                                         - finest["peak_displacement"]),
