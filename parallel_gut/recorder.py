@@ -1,10 +1,11 @@
 """What a scene records at each output time, and the results it reports at the end.
 
 The :class:`Recorder` owns the probes (point values of u_s, u and p), the XDMF field list, the
-mechanics/contact diagnostics history (at outputs) and the peaks of peak |u|, smallest gap,
-contact pressure and force (over every mechanics solve: :meth:`Recorder.sample_peaks`). It reads the models through their
-public outputs and hands the numbers to :class:`parallel_gut.io.output.RunOutput`, the only
-writer; :meth:`results` turns the series into the ``results`` table of ``summary.json``.
+mechanics/contact diagnostics history (at outputs) and the peaks of |u|, of the contact
+pressure and force and the smallest gap (over every mechanics solve:
+:meth:`Recorder.sample_peaks`). It reads the models through their public outputs and hands
+the numbers to :class:`parallel_gut.io.output.RunOutput`, the only writer; :meth:`results`
+turns the series into the ``results`` table of ``summary.json``.
 
 Model violations are flagged, never silent (docs/stability.md): at every output the
 diagnostics compare
