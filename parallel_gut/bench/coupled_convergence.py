@@ -209,7 +209,8 @@ def run(out_dir, comm, quick: bool = False, facing_edge: bool = False,
     ``coupled-convergence-facing-edge.json``: whether the contact figures converge once
     every mesh resolves the rest gap exactly. ``mechanics_every`` < 10: the mesh levels
     with the mechanics solved that often (0.1 s EP steps; outputs still every 1 s, the
-    peaks taken at every solve), plus the middle mesh at half that interval, into
+    peaks taken at every solve), plus the medium mesh at half that interval and at the
+    default 10, into
     ``coupled-convergence-every<N>.json``: whether the contact extremes converge once their
     events are resolved in time. ``meshes``: the mesh levels. ``contact_sizes``: instead,
     the contact facet size alone refined at the medium mesh (:func:`run_contact_sizes`)."""
@@ -225,8 +226,8 @@ def run(out_dir, comm, quick: bool = False, facing_edge: bool = False,
     levels = [(h, 0.1, every, L) for h in meshes]
     # the time and penalty levels at the medium preset's mesh
     middle = MEDIUM_CM if MEDIUM_CM in meshes else meshes[len(meshes) // 2]
-    if every != 10 and every > 1:
-        levels.append((middle, 0.1, every // 2, L))
+    if every != 10 and every > 1:   # the time levels of the peaks: half, and the default 10
+        levels += [(middle, 0.1, every // 2, L), (middle, 0.1, 10, L)]
     if not (quick or facing_edge or every != 10):
         levels += [(middle, t["dt_s"], t["mechanics_every"], L) for t in TIME_LEVELS]
         levels += [(middle, 0.1, 10, PENALTY_LEVEL_CM), COARSE_AS_SHIPPED]
@@ -234,10 +235,10 @@ def run(out_dir, comm, quick: bool = False, facing_edge: bool = False,
     for level in levels:
         q[level] = v = quantities(_run(*level, comm, extra, suffix))
         if comm.rank == 0:
-            h, dt, every, length = level
-            print(f"bench coupled-convergence: h = {h:g} cm, dt = {dt:g} s, every {every}, "
-                  f"L = {length:g} cm: peak |u| {v['peak_displacement']:.4f} cm, wall "
-                  f"{v['wall_s']:.0f} s", flush=True)
+            h, dt, level_every, length = level
+            print(f"bench coupled-convergence: h = {h:g} cm, dt = {dt:g} s, every "
+                  f"{level_every}, L = {length:g} cm: peak |u| {v['peak_displacement']:.4f} "
+                  f"cm, wall {v['wall_s']:.0f} s", flush=True)
     finest = q[(meshes[-1], 0.1, every, L)]
     runs = []
     for (h, dt, level_every, length), v in q.items():
@@ -314,9 +315,15 @@ def run_contact_sizes(out_dir, comm, contact_sizes=CONTACT_SIZES, quick: bool = 
     scene = config.load(SCENE, [])
     table = conditioning([q[hc] for hc in sizes], [h] * len(sizes), scene.contact.d_tol_cm,
                          scene.geometry.tube.outer_radius_cm, contact_sizes=sizes)
+    rich = {}
+    if len(sizes) >= 3 and np.isclose(sizes[-3] / sizes[-2], sizes[-2] / sizes[-1], rtol=0.02):
+        for key in SCALARS:
+            vals = [q[hc][key] for hc in sizes[-3:]]
+            if all(v is not None for v in vals):
+                rich[key] = richardson(vals, sizes[-2] / sizes[-1])
     data = {"scene": SCENE, "window_s": finest["window_s"], "mesh_size_cm": h,
             "contact_sizes_cm": list(sizes), "penalty_length_cm": L, "qois": list(QOIS),
-            "runs": runs, "conditioning": table,
+            "runs": runs, "conditioning": table, "richardson": rich,
             "note": "the bulk mesh fixed at the medium preset's 0.2 cm, the contact facets "
                     "refined; errors relative to the finest contact size; one penalised "
                     "problem (K0 = E / penalty_length_cm); wall times of this machine (2 "
