@@ -336,11 +336,14 @@ def _contact_figure(runs):
     plt = pyplot()
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4))
     hc = [r["contact_mesh_size_cm"] for r in runs]
+    colour = {"peak_contact_pressure": "C0", "peak_contact_force": "C1",
+              "contact_force_l2": "C2", "peak_displacement": "C3"}
     for key in ("peak_contact_pressure", "peak_contact_force", "peak_displacement"):
         vals = [r["values"][key] for r in runs]
-        left.plot(hc, np.array(vals) / vals[-1], "o-", label=key.replace("_", " "))
-    left.set_xlabel("contact facet size [cm]")
-    left.set_ylabel("value / finest")
+        left.plot(hc, np.array(vals) / vals[-1], "o-", color=colour[key],
+                  label=key.replace("_", " "))
+    left.set_xlabel("contact facet size [cm] (bulk mesh 0.2 cm)")
+    left.set_ylabel("value / value at the finest facets")
     left.invert_xaxis()
     left.legend(fontsize=7)
     sel = [r for r in runs if r["errors"]]
@@ -348,7 +351,7 @@ def _contact_figure(runs):
                 "peak_displacement"):
         pts = [(r["wall_s"], r["errors"][key]) for r in sel if r["errors"].get(key)]
         if pts:
-            right.loglog(*zip(*pts), "o-", label=key.replace("_", " "))
+            right.loglog(*zip(*pts), "o-", color=colour[key], label=key.replace("_", " "))
     right.axhline(0.05, color="grey", ls=":", lw=0.8)
     right.set_xlabel("wall time [s]")
     right.set_ylabel("relative error against the finest")
