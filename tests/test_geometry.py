@@ -1,11 +1,13 @@
 """The U-tube: every tag present, areas and volumes equal to the exact ones within the
-faceting error of the mesh; the centreline frame is orthonormal and s is arc length."""
+faceting error of the mesh; the centreline frame is orthonormal and s is arc length; one
+geometry meshes to one mesh."""
 import numpy as np
 import pytest
 import ufl
 from dolfinx import fem
 from mpi4py import MPI
 
+from parallel_gut import compat
 from parallel_gut.mesh import build, centreline, tags
 from parallel_gut.config import GeometryConfig, TubeGeometry, Zone
 
@@ -98,7 +100,6 @@ def test_facing_edge_puts_contact_points_where_the_rest_gap_is_smallest():
     every mesh (without it the nearest vertices sit off that line, by up to ~h_c^2 / (4 R_o))."""
     from parallel_gut.config import ContactConfig
     from parallel_gut.contact import SelfContact
-    from parallel_gut import compat
     tube = TubeGeometry(mesh_size_cm=0.4, contact_mesh_size_cm=0.3, limb_spacing_cm=2.03,
                         facing_edge=True)
     domain = build(GeometryConfig(tube=tube), MPI.COMM_WORLD, use_cache=False)
@@ -118,3 +119,27 @@ def test_facing_edge_puts_contact_points_where_the_rest_gap_is_smallest():
         on_line = np.abs(gaps - exact) < 1e-5
         assert comm.allreduce(float(np.min(gaps, initial=np.inf)), op=MPI.MIN) > exact - 1e-5
         assert comm.allreduce(int(on_line.sum())) >= (tube.limb_length_cm - 1.0) / 0.3
+
+
+def test_meshing_the_same_geometry_twice_gives_the_same_mesh():
+    """The mesh cache (and every warm-up keyed by it) assumes that a geometry and a gmsh
+    version give one mesh: two builds on one machine must agree to the last bit in every
+    vertex and every tag. (Across machines gmsh can differ by a few cells: docs/accuracy.md,
+    'Mesh noise'; a stored mesh is what makes two machines agree.)"""
+    cfg = GeometryConfig(tube=TUBE, zones=ZONES[:1])
+    meshes = [build(cfg, MPI.COMM_SELF, use_cache=False) for _ in range(2)]
+
+    def fingerprint(domain):
+        mesh = domain.mesh
+        cells = compat.as_array2d(mesh.geometry.dofmap)
+        corners = mesh.geometry.x[cells].reshape(len(cells), -1)
+        # the cells in the order of their corners' coordinates: a renumbering is no change
+        order = np.lexsort(corners.T[::-1])
+        zone = np.full(len(cells), -1)
+        zone[domain.cell_tags.indices] = domain.cell_tags.values
+        return corners[order], zone[order], np.sort(domain.facet_tags.values)
+
+    first, second = (fingerprint(m) for m in meshes)
+    assert first[0].shape == second[0].shape
+    for a, b in zip(first, second):
+        np.testing.assert_array_equal(a, b)
