@@ -124,7 +124,7 @@ def test_facing_edge_puts_contact_points_where_the_rest_gap_is_smallest():
 def test_meshing_the_same_geometry_twice_gives_the_same_mesh():
     """The mesh cache (and every warm-up keyed by it) assumes that a geometry and a gmsh
     version give one mesh: two builds on one machine must agree to the last bit in every
-    vertex and every tag. (Across machines gmsh can differ by a few cells: docs/accuracy.md,
+    cell's vertices and zone tag, and in the number of facets of each facet tag. (Across machines gmsh can differ by a few cells: docs/accuracy.md,
     'Mesh noise'; a stored mesh is what makes two machines agree.)"""
     cfg = GeometryConfig(tube=TUBE, zones=ZONES[:1])
     meshes = [build(cfg, MPI.COMM_SELF, use_cache=False) for _ in range(2)]
