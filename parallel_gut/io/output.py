@@ -23,6 +23,8 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
+from parallel_gut.io import provenance
+
 
 class OutputError(RuntimeError):
     """The output directory cannot be written. ``collective``: raised on every rank alike
@@ -121,6 +123,19 @@ def write_json(path: Path, data) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(clean_json(data), indent=1, default=_json_default) + "\n")
     os.replace(tmp, path)
+
+
+def with_provenance(summary: dict) -> dict:
+    """``summary`` with a ``provenance`` block (parallel_gut/io/provenance.py) unless it has
+    one. Gathering it never costs a finished run its summary: a failure is recorded in the
+    block instead (it runs on rank 0 alone, which must not raise where the others do not)."""
+    if "provenance" in summary:
+        return summary
+    try:
+        block = provenance.gather(summary)
+    except Exception as err:          # noqa: BLE001 - see the docstring
+        block = {"error": f"{type(err).__name__}: {err}"}
+    return {**summary, "provenance": block}
 
 
 class RunOutput:
@@ -224,8 +239,9 @@ class RunOutput:
         return self.dir / name
 
     def finish(self, summary: dict) -> Path:
-        """Write summary.json and move the directory into place; collective. The earlier
-        ``DIR`` is moved aside first and removed only once the new one is in place."""
+        """Write summary.json (with its ``provenance``: :func:`with_provenance`) and move the
+        directory into place; collective. The earlier ``DIR`` is moved aside first and
+        removed only once the new one is in place."""
         error = None
         try:
             self._close()
@@ -234,7 +250,7 @@ class RunOutput:
         _agree(self.comm, error, self._failed("the field and probe files"), root=None)
         if self.comm.rank == 0:
             try:
-                write_json(self.dir / "summary.json", summary)
+                write_json(self.dir / "summary.json", with_provenance(summary))
             except OSError as err:
                 error = _describe(err)
         _agree(self.comm, error, self._failed("summary.json"))

@@ -18,8 +18,9 @@ import math
 import sys
 from pathlib import Path
 
-# Keys that measure the machine, not the answer.
-IGNORED = ("wall", "rss", "MiB", "folder", "versions", "_s_total", "time_s")
+# Keys that measure the machine (or the checkout, host and command: "provenance"), not the
+# answer.
+IGNORED = ("wall", "rss", "MiB", "folder", "versions", "provenance", "_s_total", "time_s")
 # Counters of solver work, not of the answer; reported, not gated:
 # - Krylov/Newton iteration counts move by one now and then between two runs of the SAME code
 #   (measured: krylov_its_per_newton 2.2 % apart in two 1-rank runs of mechanics-activation on
