@@ -1,11 +1,22 @@
-"""Command line: ``python -m parallel_gut [run] [SCENE | FILE.toml] [--out DIR] [--set k=v]``.
+"""Command line: ``python -m parallel_gut [run] [SCENE | FILE.toml] [OPTIONS] [-- PETSC_OPTIONS]``.
 
-Other commands: ``scenes`` (list the built-in scenes), ``bench NAME [--out DIR]``,
-``report DIR... [--out FILE.md]`` (Markdown with plots and a comparison table),
-``scaling collect DIR... [--out FILE.json]`` (a scaling study: docs/scaling.md),
-``results`` (the five paper scenes side by side in docs/results.md).
-Single-dash options (``-ep_ts_type beuler``, ``-snes_monitor``, ``-log_view``) go to the PETSc
-options database, which is initialised with them before anything else is imported.
+OPTIONS: ``--out DIR``, ``--set KEY=VALUE`` (repeated), ``--restart CHECKPOINT``, ``-v``, and
+PETSc options (below).
+
+Other commands: ``scenes`` (list the built-in scenes), ``show SCENE [--set k=v]`` (every key
+of the resolved configuration with its value and unit), ``bench NAME [--out DIR]`` and
+``bench list``, ``report DIR... [--out FILE.md]`` (Markdown with plots and a comparison
+table), ``scaling collect DIR... [--out FILE.json]`` (a scaling study: docs/scaling.md),
+``results [--preset NAME]`` (the five paper scenes side by side: :func:`results_page`);
+``--version``.
+
+PETSc options (``-ep_ts_type beuler``, ``-snes_monitor``, ``-log_view``) go to the PETSc
+options database, which is initialised with them before anything else is imported: every
+argument after a bare ``--``, and before it each single-dash option with the value that
+follows it -- unless that token is one of ours (a command, scene, benchmark, ``.toml`` file
+or existing path: ``-snes_monitor ep-cable`` runs ep-cable). The rule is
+parallel_gut/petsc_args.py's. At the end of a command, each PETSc option given that nothing
+used is reported on one ``warning:`` line (a misspelling would otherwise pass in silence).
 
 The FFCx/JIT compiler's build log is hidden (a first run prints one line saying that forms
 are being compiled); ``-v``/``--verbose`` shows it.
@@ -20,31 +31,31 @@ from __future__ import annotations
 
 import argparse
 import logging
-import re
 import sys
 import time
 import traceback
 from pathlib import Path
 
+from parallel_gut import petsc_args
 from parallel_gut.failures import EXIT_BUG, EXIT_INPUT  # exit statuses: parallel_gut/failures.py
-_NUMBER = re.compile(r"^-?\d+(\.\d*)?([eE][-+]?\d+)?$")
+
+COMMANDS = ("run", "show", "scenes", "bench", "report", "results", "scaling")
+#: Words of ours that are never a PETSc option's value (besides scene and benchmark names).
+_WORDS = frozenset(COMMANDS + ("list", "collect", "weak-mesh"))
+
+
+def _is_ours(token: str) -> bool:
+    """Whether ``token`` is one of our positional arguments (never a PETSc option's value):
+    a command, a built-in scene or benchmark, a ``.toml`` file or an existing path."""
+    from parallel_gut.bench import BENCHMARKS
+    from parallel_gut.config import builtin_scenes
+    return (token in _WORDS or token in builtin_scenes() or token in BENCHMARKS
+            or token.endswith(".toml") or Path(token).exists())
 
 
 def split_petsc_args(argv: list[str]) -> tuple[list[str], list[str]]:
-    """Separate PETSc options (single dash + name, optional value) from our arguments."""
-    ours, petsc = [], []
-    i = 0
-    while i < len(argv):
-        arg = argv[i]
-        if arg.startswith("-") and not arg.startswith("--") and len(arg) > 2 and not _NUMBER.match(arg):
-            petsc.append(arg)
-            if i + 1 < len(argv) and (not argv[i + 1].startswith("-") or _NUMBER.match(argv[i + 1])):
-                petsc.append(argv[i + 1])
-                i += 1
-        else:
-            ours.append(arg)
-        i += 1
-    return ours, petsc
+    """(our arguments, the PETSc options) of ``argv``: parallel_gut/petsc_args.py's rule."""
+    return petsc_args.split(argv, _is_ours)
 
 
 class _QuietCompiler(logging.Filter):
@@ -67,13 +78,28 @@ class _QuietCompiler(logging.Filter):
         return False
 
 
+PETSC_HELP = """\
+PETSc options: every argument after a bare '--' goes to PETSc as it is. Before '--', a
+single-dash option (-snes_monitor, -ep_ts_type bdf, -log_view) goes to PETSc with the token
+after it as its value, unless that token starts with '-' (a negative number is a value) or
+is ours: a command, scene or benchmark name, a .toml file or an existing path. So
+'-snes_monitor ep-cable' runs ep-cable; a value that is such a name goes after '--'
+('ep-cable -- -viewer_binary_filename results'). The solvers read prefixed options (-ep_*,
+-mech_*); each option given that nothing used is reported at the end on a 'warning:' line."""
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m parallel_gut", description=__doc__.split("\n")[0],
-                                epilog="PETSc options (single dash) are passed through.")
+    p = argparse.ArgumentParser(prog="python -m parallel_gut",
+                                description=__doc__.split("\n")[0].replace("``", ""),
+                                epilog=PETSC_HELP,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("-v", "--verbose", action="store_true",
                    help="show the form compiler's build log")
+    p.add_argument("--version", action="store_true",
+                   help="print the version of parallel_gut, dolfinx, PETSc, UFL and gmsh")
     sub = p.add_subparsers(dest="command")
-    run = sub.add_parser("run", help="run a scene (the default command)")
+    run = sub.add_parser("run", help="run a scene (the default command)", epilog=PETSC_HELP,
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
     run.add_argument("scene", nargs="?", default=None, help="built-in scene or TOML file")
     run.add_argument("--out", default=None, help="output directory (default results/SCENE)")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -81,14 +107,33 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--restart", default=None, metavar="CHECKPOINT",
                      help="continue from a checkpoint directory (DIR/checkpoint of an earlier "
                           "run of the same scene and mesh, on any number of ranks)")
+    show = sub.add_parser("show", help="print a scene's resolved configuration: every key "
+                                       "with its value and unit")
+    show.add_argument("scene", nargs="?", default=None, help="built-in scene or TOML file")
+    show.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                      help="override one config key, as for run")
     sub.add_parser("scenes", help="list the built-in scenes")
-    bench = sub.add_parser("bench", help="run a named benchmark")
-    bench.add_argument("name", help="benchmark name (see 'bench list')")
+    bench = sub.add_parser("bench", help="run a named benchmark ('bench list': the names)")
+    bench.add_argument("name", help="benchmark name, or 'list'")
     bench.add_argument("--out", default=None, help="output directory (default results/bench)")
     bench.add_argument("--quick", action="store_true", help="smaller sizes, for a smoke run")
     report = sub.add_parser("report", help="Markdown page with plots from run directories")
     report.add_argument("runs", nargs="+", help="run directories (with summary.json)")
     report.add_argument("--out", default="results/report.md", help="Markdown file to write")
+    _add_scaling(sub)
+    results = sub.add_parser("results", help="run the five paper scenes and write their "
+                                             "comparison page")
+    results.add_argument("--out", default=None, help="Markdown file to write (default: "
+                         "docs/results.md for the medium preset, else docs/results-PRESET.md); "
+                         "a page of another preset is never replaced")
+    results.add_argument("--runs", default="results", help="where the scene runs live")
+    results.add_argument("--preset", default="coarse",
+                         help="resolution preset of the runs: coarse (default), medium, full "
+                              "(docs/accuracy.md)")
+    return p
+
+
+def _add_scaling(sub) -> None:
     scaling = sub.add_parser("scaling", help="scaling studies (docs/scaling.md): 'collect "
                                              "DIR...' -> JSON + PNG; 'weak-mesh N' the weak "
                                              "study's --set arguments on N ranks")
@@ -108,14 +153,6 @@ def _parser() -> argparse.ArgumentParser:
     scaling.add_argument("--exponent", type=float, default=0.5,
                          help="weak-mesh: h = h_1 N^(-exponent) (1/2: the wall one cell "
                               "thick; 1/3 for meshes finer than the wall)")
-    results = sub.add_parser("results", help="run the five paper scenes (coarse) and write the "
-                                             "comparison page docs/results.md")
-    results.add_argument("--out", default="docs/results.md", help="Markdown file to write")
-    results.add_argument("--runs", default="results", help="where the scene runs live")
-    results.add_argument("--preset", default="coarse",
-                         help="resolution preset of the runs: coarse (default), medium, full "
-                              "(docs/accuracy.md)")
-    return p
 
 
 _FAILURE: list[str] = []      # this rank's last error message (for _leave)
@@ -136,6 +173,8 @@ def main(argv: list[str] | None = None) -> int:
     import petsc4py
     petsc4py.init([sys.argv[0]] + petsc)
     from mpi4py import MPI
+    from parallel_gut.io import provenance
+    provenance.record_command_line(argv, petsc)
     comm = MPI.COMM_WORLD
     exit_comm = comm.Dup()
     status = EXIT_BUG
@@ -147,6 +186,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error (rank {comm.rank}): uncaught exception", file=sys.stderr, flush=True)
         traceback.print_exc()
         sys.stderr.flush()
+    if status != EXIT_INPUT:           # after bad input nothing ran that could use them
+        petsc_args.warn_unused(petsc, comm.rank)
     return _leave(exit_comm, status)
 
 
@@ -157,61 +198,128 @@ def _main(ours: list[str], comm) -> int:
         logging.basicConfig(level=logging.INFO, stream=sys.__stderr__)
     else:
         logging.getLogger().addFilter(_QuietCompiler(comm.rank))
-    commands = {"run", "scenes", "bench", "report", "results", "scaling", "-h", "--help"}
-    if not ours or ours[0] not in commands:
+    if not ours or ours[0] not in COMMANDS + ("-h", "--help", "--version"):
         ours = ["run"] + ours
     try:
         args = _parser().parse_args(ours)
     except SystemExit as exc:  # argparse printed its one-line usage error
         return EXIT_INPUT if exc.code else 0
-
-    from parallel_gut.config import ConfigError, builtin_scenes, load, preset_notes
-    if args.command == "scenes":
+    if args.version:
         if comm.rank == 0:
-            for name, path in sorted(builtin_scenes().items()):
-                print(f"{name:20s} {load(str(name)).scene.description}")
-            notes = preset_notes("mesentery")
-            print("\npresets of the coupled scenes (--set scene.preset=NAME; docs/accuracy.md):")
-            for preset, note in notes.items():
-                print(f"  {preset:8s} {note}")
+            from parallel_gut.io.provenance import version_line
+            print(version_line(), flush=True)
         return 0
-
+    from parallel_gut.config import ConfigError
     from parallel_gut.mesh import GeometryError
     try:
-        if args.command == "report":
-            if comm.rank == 0:
-                from parallel_gut.post.report import write
-                print(f"wrote {write(args.runs, args.out)}")
-            return 0
-        if args.command == "scaling":
-            if comm.rank == 0:
-                _scaling(args)
-            return 0
-        if args.command == "results":
-            from parallel_gut.failures import EXIT_NUMERICAL, NumericalFailure
-            from parallel_gut.post.results import write as write_results
-            try:
-                page = write_results(args.out, args.runs, comm, preset=args.preset)
-            except NumericalFailure as failure:   # one scene failed: exit 3 as `run` does
-                if comm.rank == 0:
-                    print(f"failed: results: {failure} (step {failure.step}, t = "
-                          f"{failure.time_s:g} s); the scenes that completed are kept in "
-                          f"{args.runs}, the page is not written", file=sys.stderr, flush=True)
-                return EXIT_NUMERICAL
-            if comm.rank == 0:
-                print(f"wrote {page}")
-            return 0
-        if args.command == "bench":
-            from parallel_gut.bench import run_benchmark
-            run_benchmark(args.name, args.out or "results/bench", comm, quick=args.quick)
-            return 0
+        if args.command != "run":
+            return _COMMANDS[args.command](args, comm)
     except (ConfigError, GeometryError) as err:
         return _fail(comm, str(err))
+    return _start_run(args, comm)
 
-    # A run: the configuration, the mesh's memory and the output directory are checked on
-    # every rank alike before anything is built (one rank's error is every rank's).
-    from parallel_gut.config import check_memory
+
+def _scenes(args, comm) -> int:
+    """``scenes``: each built-in scene with its description, then the presets' notes."""
+    from parallel_gut.config import builtin_scenes, load, preset_notes
+    if comm.rank == 0:
+        for name in sorted(builtin_scenes()):
+            print(f"{name:20s} {load(str(name)).scene.description}")
+        notes = preset_notes("mesentery")
+        print("\npresets of the coupled scenes (--set scene.preset=NAME; docs/accuracy.md):")
+        for preset, note in notes.items():
+            print(f"  {preset:8s} {note}")
+    return 0
+
+
+def _show(args, comm) -> int:
+    """``show SCENE [--set k=v]``: the resolved configuration (parallel_gut/config_listing.py)."""
+    from parallel_gut.config import load
+    from parallel_gut.config_listing import lines
+    text = lines(load(args.scene, args.set))      # a bad key: ConfigError on every rank
+    if comm.rank == 0:
+        print("\n".join(text), flush=True)
+    return 0
+
+
+def _bench(args, comm) -> int:
+    """``bench NAME``, or ``bench list``: one line per benchmark."""
+    from parallel_gut.bench import describe, run_benchmark
+    if args.name == "list":
+        if comm.rank == 0:
+            for name, description in describe().items():
+                print(f"{name:34s} {description}")
+        return 0
+    run_benchmark(args.name, args.out or "results/bench", comm, quick=args.quick)
+    return 0
+
+
+def _report(args, comm) -> int:
+    if comm.rank == 0:
+        from parallel_gut.post.report import write
+        print(f"wrote {write(args.runs, args.out)}")
+    return 0
+
+
+def results_page(preset: str) -> Path:
+    """The page ``results`` writes without ``--out``: docs/results.md for the medium preset
+    (the page the docs cite), docs/results-PRESET.md for every other (docs/results-coarse.md
+    for the default)."""
+    preset = preset or "coarse"
+    return Path("docs/results.md" if preset == "medium" else f"docs/results-{preset}.md")
+
+
+def _page_conflict(page: Path, preset: str) -> str | None:
+    """Why ``results`` must not write ``page``: it is a page of another preset (whose runs
+    may have taken hours), or no results page at all; None if it may."""
+    from parallel_gut.post.results import recorded_preset
+    if not page.exists():
+        return None
+    recorded = recorded_preset(page) if page.is_file() else None
+    if recorded is None:
+        return f"results: {page} exists and is not a results page (it records no preset); " \
+               "choose another --out"
+    if recorded != preset:
+        return f"results: {page} is the page of preset {recorded!r}, not {preset!r}; it is " \
+               "not replaced: choose another --out"
+    return None
+
+
+def _results(args, comm) -> int:
+    """``results``: refuses (exit 2, before any run) to replace a page of another preset,
+    then runs the scenes and writes the page; a scene's numerical failure is exit 3."""
+    from parallel_gut.failures import EXIT_NUMERICAL, NumericalFailure
+    from parallel_gut.post import results
+    page = Path(args.out) if args.out else results_page(args.preset)
+    error = comm.bcast(_page_conflict(page, args.preset or "coarse") if comm.rank == 0
+                       else None, root=0)
+    if error:
+        return _fail(comm, error)
+    try:
+        page = results.write(page, args.runs, comm, preset=args.preset)
+    except NumericalFailure as failure:   # one scene failed: exit 3 as `run` does
+        if comm.rank == 0:
+            print(f"failed: results: {failure} (step {failure.step}, t = "
+                  f"{failure.time_s:g} s); the scenes that completed are kept in "
+                  f"{args.runs}, the page is not written", file=sys.stderr, flush=True)
+        return EXIT_NUMERICAL
+    if comm.rank == 0:
+        print(f"wrote {page}")
+    return 0
+
+
+def _scaling_command(args, comm) -> int:
+    if comm.rank == 0:
+        _scaling(args)
+    return 0
+
+
+def _start_run(args, comm) -> int:
+    """``run``: the configuration, the mesh's memory and the output directory are checked on
+    every rank alike before anything is built (one rank's error is every rank's)."""
+    from parallel_gut.config import ConfigError, check_memory, load
     from parallel_gut.io.output import OutputError, check_writable
+    from parallel_gut.mesh import GeometryError
     cfg, error = None, None
     try:
         cfg = load(args.scene, args.set)
@@ -226,6 +334,10 @@ def _main(ours: list[str], comm) -> int:
     except (ConfigError, OutputError) as err:
         return _fail(comm, str(err))
     return _run(cfg, args, comm)
+
+
+_COMMANDS = {"show": _show, "scenes": _scenes, "bench": _bench, "report": _report,
+             "results": _results, "scaling": _scaling_command}
 
 
 def _scaling(args) -> None:
