@@ -45,12 +45,13 @@ def test_everything_after_a_bare_double_dash_goes_to_petsc_verbatim():
 
 @pytest.fixture(scope="module")
 def trap_run(tmp_path_factory):
-    """ep-cable, 0.3 s, with a PETSc flag before the scene name, a used and an unused option
+    """ep-cable, 0.3 s on 2 ranks, with a PETSc flag before the scene name, a used option
     before `--`, a used and an unused one after it."""
     tmp = tmp_path_factory.mktemp("trap")
     result = run_cli(["-snes_monitor", "ep-cable", "--set", "time.end_time_s=0.3", "--set",
                       "output.fields=false", "--out", str(tmp / "out"), "-ep_ts_adapt_type",
-                      "none", "--", "-ep_ts_type", "beuler", "-ep_ts_monitr"], tmp, timeout=300)
+                      "none", "--", "-ep_ts_type", "beuler", "-ep_ts_monitr"], tmp, ranks=2,
+                     timeout=300)
     assert result.returncode == 0, result.stderr
     return result, json.loads((tmp / "out" / "summary.json").read_text())
 
@@ -64,7 +65,8 @@ def test_the_trap_runs_the_named_scene_with_the_options(trap_run):
 
 def test_unused_petsc_options_are_reported_by_name_and_used_ones_not(trap_run):
     """ep-cable's solvers read -ep_* options: -snes_monitor (no prefix) and the misspelled
-    -ep_ts_monitr are never used, -ep_ts_type and -ep_ts_adapt_type are."""
+    -ep_ts_monitr are never used, -ep_ts_type and -ep_ts_adapt_type are. Once each: rank 0
+    reports."""
     result, _ = trap_run
     warnings = [ln for ln in result.stderr.splitlines() if ln.startswith("warning: PETSc")]
     assert [w.split()[3] for w in warnings] == ["-snes_monitor", "-ep_ts_monitr"], warnings
