@@ -7,11 +7,12 @@
   mechanics, contact) written on 2 ranks and continued on 1 and on 4 (oversubscribed), and
   written on 1 and continued on 2, equals the uninterrupted run to 1e-8 (probes and
   activation times); the EP warm-up stored by one rank count is reused by the other.
-* Crash safety: a run SIGKILLed at each stage of a checkpoint write (the test hook of
-  io/checkpoint.py) leaves a checkpoint -- the new one or the one before -- that restarts
-  and continues to the uninterrupted result (1e-10, same rank count); a loop of
-  checkpoint writes SIGKILLed at random times always leaves a complete, consistent one; a
-  damaged rank file counts as incomplete (the one before is used, or the restart refused).
+* Crash safety: a run SIGKILLed at each stage of a checkpoint write (the fault hook of
+  io/checkpoint/writer.py, set by tests/fault_launcher.py) leaves a checkpoint -- the new
+  one or the one before -- that restarts and continues to the uninterrupted result (1e-10,
+  same rank count); a loop of checkpoint writes SIGKILLed at random times always leaves a
+  complete, consistent one; a damaged rank file counts as incomplete (the one before is
+  used, or the restart refused).
 * A checkpoint of another mesh or scene is refused: exit 2, one ``error:`` line, nothing
   written.
 
@@ -36,8 +37,8 @@ from conftest import ROOT, run_cli
 
 NESTED = pytest.mark.skipif(os.environ.get("OMPI_COMM_WORLD_SIZE") is not None,
                             reason="starts mpirun itself (runs in the serial pass)")
-KILL_ENV = "PARALLEL_GUT_TEST_CHECKPOINT_KILL"
-DELAY_ENV = "PARALLEL_GUT_TEST_CHECKPOINT_DELAY_S"
+#: runs parallel_gut with a fault injected into its checkpoint writes (--kill, --delay)
+FAULT_LAUNCHER = ROOT / "tests" / "fault_launcher.py"
 
 COARSE = ["geometry.tube.mesh_size_cm=0.5", "geometry.tube.contact_mesh_size_cm=0.35",
           "output.fields=false", "output.lumen_probes=8", "coupling.mechanics_every=10",
@@ -65,9 +66,13 @@ def _mpi(cmd, ranks):
     return ["mpirun", "-n", str(ranks), *(["--oversubscribe"] if ranks > 2 else []), *cmd]
 
 
-def _run(args, cwd, ranks=1, timeout=600, **env):
-    return subprocess.run(_mpi([sys.executable, "-m", "parallel_gut", *args], ranks), cwd=cwd,
-                          env=_env(**env), capture_output=True, text=True, timeout=timeout)
+def _run(args, cwd, ranks=1, timeout=600, fault=()):
+    """``python -m parallel_gut ARGS``; with ``fault`` (options of tests/fault_launcher.py,
+    e.g. ``["--kill", "moved:2"]``) through the fault launcher."""
+    command = ([sys.executable, str(FAULT_LAUNCHER), *fault, "--"] if fault
+               else [sys.executable, "-m", "parallel_gut"])
+    return subprocess.run(_mpi([*command, *args], ranks), cwd=cwd, env=_env(),
+                          capture_output=True, text=True, timeout=timeout)
 
 
 def _probes(folder) -> np.ndarray:
@@ -270,7 +275,7 @@ STAGES = {"files": ("checkpoint", 1.0),       # new rank files written, no meta.
 @pytest.mark.parametrize("stage", sorted(STAGES))
 def test_a_run_killed_during_a_checkpoint_write_restarts(tmp_path, cable, stage):
     out = tmp_path / "killed"
-    killed = _run([*CABLE, "--out", str(out)], tmp_path, **{KILL_ENV: f"{stage}:2"})
+    killed = _run([*CABLE, "--out", str(out)], tmp_path, fault=["--kill", f"{stage}:2"])
     assert killed.returncode == -signal.SIGKILL, killed.stderr[-3000:]
     partial = Path(f"{out}.partial")
     left, t_restart = STAGES[stage]
@@ -288,7 +293,7 @@ def test_a_run_killed_during_a_checkpoint_write_restarts(tmp_path, cable, stage)
 @NESTED
 def test_a_two_rank_run_killed_during_a_checkpoint_write_restarts(tmp_path, cable):
     out = tmp_path / "killed"
-    killed = _run([*CABLE, "--out", str(out)], tmp_path, ranks=2, **{KILL_ENV: "moved:2"})
+    killed = _run([*CABLE, "--out", str(out)], tmp_path, ranks=2, fault=["--kill", "moved:2"])
     assert killed.returncode != 0
     partial = Path(f"{out}.partial")
     assert not (partial / "checkpoint").exists()
@@ -321,11 +326,14 @@ def test_a_damaged_checkpoint_falls_back_to_the_one_before(tmp_path, cable):
     assert _summary(tmp_path / "resumed")["time_window_s"] == pytest.approx([3.0, 4.0])
 
 
-def _loop_script(folder: str) -> None:
+def _loop_script(folder: str, delay_s: float) -> None:
     """Checkpoint writes in a loop, each continuing from the last complete one (values: the
-    write's number everywhere); prints the number of each write once it returned."""
+    write's number everywhere), every stage of a write slowed down by ``delay_s`` (the
+    writer's fault hook); prints the number of each write once it returned."""
     from mpi4py import MPI
+    from fault_launcher import make_fault_hook
     from parallel_gut.io import checkpoint
+    checkpoint.writer.fault_hook = make_fault_hook(delay_s=delay_s)
     comm = MPI.COMM_SELF
     mesh, spaces, fields, owned, _ = _spaces_and_values(comm)
     i = 0
@@ -345,8 +353,9 @@ def _loop_script(folder: str) -> None:
 
 def test_checkpoint_writes_killed_at_random_times_leave_a_consistent_one(tmp_path):
     """Six processes, each SIGKILLed at a random time while it writes checkpoints (each
-    write slowed down by the test hook): the checkpoint left is always complete, holds one
-    write's values throughout, and is the last write that returned or the one after it."""
+    write slowed down by the writer's fault hook): the checkpoint left is always complete,
+    holds one write's values throughout, and is the last write that returned or the one
+    after it."""
     from mpi4py import MPI
     from parallel_gut.io import checkpoint
     folder = tmp_path / "checkpoint"
@@ -355,8 +364,8 @@ def test_checkpoint_writes_killed_at_random_times_leave_a_consistent_one(tmp_pat
     for _ in range(6):
         log = tmp_path / "log.txt"
         with open(log, "w") as out:
-            proc = subprocess.Popen([sys.executable, __file__, "loop", str(folder)],
-                                    cwd=tmp_path, env=_env(**{DELAY_ENV: "0.02"}),
+            proc = subprocess.Popen([sys.executable, __file__, "loop", str(folder), "0.02"],
+                                    cwd=tmp_path, env=_env(),
                                     stdout=out, stderr=subprocess.PIPE, text=True)
         start = time.monotonic()
         while "saved" not in log.read_text():
@@ -407,4 +416,4 @@ if __name__ == "__main__":      # the scripts the tests above run in subprocesse
     if sys.argv[1] == "keys":
         _keys_script(sys.argv[2], sys.argv[3])
     elif sys.argv[1] == "loop":
-        _loop_script(sys.argv[2])
+        _loop_script(sys.argv[2], float(sys.argv[3]))
