@@ -210,7 +210,7 @@ def _main(ours: list[str], comm) -> int:
 
     # A run: the configuration, the mesh's memory and the output directory are checked on
     # every rank alike before anything is built (one rank's error is every rank's).
-    from parallel_gut.config import check_memory
+    from parallel_gut.mesh.estimate import check_memory
     from parallel_gut.io.output import OutputError, check_writable
     cfg, error = None, None
     try:

@@ -178,11 +178,24 @@ def test_all_scenes_and_presets_still_load():
     config.load("mesentery", ["scene.preset=full"])
 
 
-def test_unused_pairing_tolerance_is_still_accepted():
-    cfg = config.load("mesentery", ["contact.pairing_tolerance_cm=0.001"])
-    assert cfg.contact.pairing_tolerance_cm == 0.001
-    field = {f.name: f for f in dataclasses.fields(config.ContactConfig)}["pairing_tolerance_cm"]
-    assert "not used" in field.metadata["doc"]
+def test_the_removed_pairing_tolerance_is_refused_naming_its_replacement(cli, tmp_path):
+    """contact.pairing_tolerance_cm (unused since issue 8: the residual test alone judges the
+    pairing rounds) is refused, by --set and in a TOML file alike: one error line naming
+    the key that bounds the rounds now, exit 2, nothing written."""
+    assert "pairing_tolerance_cm" not in {f.name for f in dataclasses.fields(config.ContactConfig)}
+    with pytest.raises(ConfigError, match="contact.max_pairing_iterations"):
+        config.load("mesentery", ["contact.pairing_tolerance_cm=0.001"])
+    scene = tmp_path / "old.toml"
+    scene.write_text('[scene]\nbase = "mesentery"\n[contact]\npairing_tolerance_cm = 0.0\n')
+    for args in (["mesentery", "--set", "contact.pairing_tolerance_cm=0.001"], [str(scene)]):
+        out = tmp_path / "out"
+        result = cli(*args, "--out", str(out), timeout=120)
+        assert result.returncode == 2, result.stderr[-2000:]
+        errors = _error_lines(result.stderr)
+        assert len(errors) == 1, errors
+        assert errors[0].startswith("error: contact.pairing_tolerance_cm: removed"), errors
+        assert "contact.max_pairing_iterations" in errors[0], errors
+        assert "Traceback" not in result.stderr and not out.exists()
 
 
 def test_a_tie_needs_its_zone_and_a_stiffness():
@@ -218,7 +231,7 @@ def test_cell_estimate_is_a_calibrated_low_estimate():
     """gmsh meshes of two U-tubes (rank 0 only, no dolfinx): the estimate is at most the
     actual count, and within a factor 1.5 of it; the slab's is exact."""
     import gmsh
-    from parallel_gut.mesh import u_tube
+    from parallel_gut.mesh import estimate, u_tube
     for sets in (["geometry.tube.mesh_size_cm=0.6", "geometry.tube.contact_mesh_size_cm=0.4"],
                  ["geometry.tube.mesh_size_cm=0.4", "geometry.tube.limb_length_cm=4",
                   "geometry.tube.outer_radius_cm=0.8", "geometry.tube.wall_thickness_cm=0.4",
@@ -234,9 +247,9 @@ def test_cell_estimate_is_a_calibrated_low_estimate():
             actual = sum(len(t) for t in gmsh.model.mesh.getElements(3)[1])
         finally:
             gmsh.finalize()
-        estimate = config.estimate_cells(cfg)
-        assert estimate <= actual <= 1.5 * estimate, (sets, estimate, actual)
-    assert config.estimate_cells(config.load("ep-cable")) == 6 * 100 * 2 * 2
+        cells = estimate.estimate_cells(cfg)
+        assert cells <= actual <= 1.5 * cells, (sets, cells, actual)
+    assert estimate.estimate_cells(config.load("ep-cable")) == 6 * 100 * 2 * 2
 
 
 # --------------------------------------------------------------------------------------------

@@ -120,7 +120,8 @@ def _numbering(mesh):
 def test_weak_scaling_family_keeps_cells_per_rank():
     """Sizes from the rank count: the estimated cells per rank stay those of one rank, and
     gmsh never meshes more than 8x the base mesh."""
-    from parallel_gut.config import estimate_cells, load
+    from parallel_gut.config import load
+    from parallel_gut.mesh.estimate import estimate_cells
     from parallel_gut.mesh.refine import weak_scaling_sizes
     base = load("mesentery")
     tube = base.geometry.tube

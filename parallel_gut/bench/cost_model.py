@@ -58,9 +58,9 @@ run's own counts; ``within_20_percent`` says whether every prediction is.
 
 Projection: the ``full`` preset (mesh 0.12 / 0.08 cm, 640 s warm-up + 40 s coupled, EP dt 0.1 s,
 mechanics every 2 EP steps, output every 0.2 s) and a 10x larger mesh, on 16, 64, 256 ranks.
-Its cells: ``config.estimate_cells`` times the measured ratio of actual to estimated cells
+Its cells: ``mesh.estimate.estimate_cells`` times the measured ratio of actual to estimated cells
 of the default mesh. Memory per rank: a base (the 1-rank coarse run's peak RSS less its
-cells' share) + (cells / P + ghost layer) x bytes per cell (config/loading.py's constants,
+cells' share) + (cells / P + ghost layer) x bytes per cell (mesh/estimate.py's constants,
 measured between two mesh sizes).
 """
 from __future__ import annotations
@@ -78,7 +78,7 @@ import numpy as np
 
 from parallel_gut.bench.common import prepare, pyplot, save
 from parallel_gut.config import ConfigError, load
-from parallel_gut.config.loading import BASE_BYTES_PER_RANK, bytes_per_cell, estimate_cells
+from parallel_gut.mesh.estimate import BASE_BYTES_PER_RANK, bytes_per_cell, estimate_cells
 
 RUNS = {
     "mesentery-1": ("mesentery", ["output.fields=false"], 1),
@@ -324,7 +324,7 @@ def predict(p: dict, *, ranks: int, cells: float, mechanics_dofs: float, ep_dofs
 
 def memory_per_rank_MiB(p: dict, cfg, cells: float, ranks: int) -> float:
     """Peak RSS per rank: a base (calibrated: the 1-rank coarse run less its cells) and the
-    cells' share (config/loading.py's bytes per cell, measured between two mesh sizes), with
+    cells' share (mesh/estimate.py's bytes per cell, measured between two mesh sizes), with
     one layer of ghost cells round a cube-like subdomain."""
     per_cell, _ = bytes_per_cell(cfg)
     own = cells / ranks
@@ -373,7 +373,7 @@ def _validation(p: dict, runs: dict) -> list[dict]:
 
 def _full_mesh(out: Path, full) -> dict:
     """Cells and vertices of the full preset's mesh: measured by ``bench serial-steps`` (which
-    gmshes it) if its JSON is in ``out`` or docs/bench, else estimated (config.estimate_cells x
+    gmshes it) if its JSON is in ``out`` or docs/bench, else estimated (mesh.estimate.estimate_cells x
     CELLS_OVER_ESTIMATE, VERTICES_PER_CELL)."""
     tube = full.geometry.tube
     for folder in (out, Path(__file__).resolve().parents[2] / "docs" / "bench"):
@@ -387,7 +387,7 @@ def _full_mesh(out: Path, full) -> dict:
                         "source": f"measured ({path})"}
     cells = estimate_cells(full) * CELLS_OVER_ESTIMATE
     return {"cells": cells, "vertices": cells * VERTICES_PER_CELL,
-            "source": "estimated (config.estimate_cells x CELLS_OVER_ESTIMATE)"}
+            "source": "estimated (mesh.estimate.estimate_cells x CELLS_OVER_ESTIMATE)"}
 
 
 def _projection(p: dict, out_dir: Path) -> dict:

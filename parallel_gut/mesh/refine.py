@@ -8,7 +8,7 @@ family are made without rank 0 meshing them with gmsh (it meshes, and caches, th
 Numbering: the refined mesh's input node indices are the ranks of the keys (a, a) of the
 coarse nodes and (a, b), a < b, of the coarse edges' midpoints in one global sort, where
 a, b are the coarse input indices. They are independent of the partition, so checkpoints
-(keyed by input indices, io/checkpoint.py) restart on any rank count, as on a coarse mesh.
+(keyed by input indices, io/checkpoint/) restart on any rank count, as on a coarse mesh.
 The sort is a bucket sort (bucket = range of a) with two Alltoallv; the refined mesh is then
 partitioned anew by dolfinx (``compat.create_mesh``), and the tags are carried over as
 entities given by their input indices (``compat.meshtags_from_input``): a child cell takes
@@ -176,11 +176,11 @@ def weak_scaling_sizes(cfg, ranks: int):
     multiplies the cells by 8, so it takes the whole powers of 8 (r = floor(log8 ranks), made
     in parallel) and gmsh the rest, a factor f = ranks / 8^r in [1, 8) on the cells: both
     sizes are scaled by the factor s for which the calibrated cell estimate
-    (config.estimate_cells) grows by f (cells do not go as h^-3: the default wall is one or
+    (mesh.estimate.estimate_cells) grows by f (cells do not go as h^-3: the default wall is one or
     two cells thick). Rank 0 never meshes more than 8x the base mesh, however many ranks."""
     import dataclasses
 
-    from parallel_gut.config import estimate_cells
+    from parallel_gut.mesh.estimate import estimate_cells
     if ranks < 1:
         raise ValueError("ranks must be >= 1")
     r = 0

@@ -8,8 +8,15 @@ the strip of wall facing the other limb (half-angle ``contact_half_angle_deg`` a
 theta = pi/2) is a surface of its own on the straight limbs: those strips are the contact
 surfaces. With ``facing_edge`` the strip is split at theta = pi/2 too, so that a line of
 vertices lies where the limbs' rest gap is smallest. Tags: :mod:`parallel_gut.mesh.tags`.
+
+The element size is finer on and near those strips: :func:`contact_size_field` is the one
+statement of it, read both by the gmsh background field here and by the cell estimate made
+before meshing (:mod:`parallel_gut.mesh.estimate`), so that the two cannot drift apart.
 """
 from __future__ import annotations
+
+import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -19,6 +26,40 @@ from parallel_gut.mesh.domain import zone_intervals
 from parallel_gut.mesh.gmsh_build import add_surface_groups, build_on_rank0, generate_tets
 from parallel_gut.mesh.tags import (CONTACT_1, CONTACT_2, END_DISTAL, END_PROXIMAL, FACET_NAMES,
                                     LUMEN, OUTER, ZONE_ID)
+
+
+@dataclass(frozen=True)
+class ContactSizeField:
+    """The element size [cm] of the tube's mesh against the distance d [cm] to the nearest
+    contact strip: ``size_min_cm`` within ``dist_min_cm``, growing linearly to
+    ``size_max_cm`` at ``dist_max_cm`` and beyond (gmsh's Threshold field of a Distance
+    field), and never above ``size_max_cm`` (gmsh's Mesh.MeshSizeMax, so a contact size
+    coarser than the mesh size means the mesh size everywhere)."""
+    size_min_cm: float
+    size_max_cm: float
+    dist_min_cm: float
+    dist_max_cm: float
+
+    def size_at(self, d_cm):
+        """The target element size [cm] at distances ``d_cm`` from the strips (arrays)."""
+        hc, h = min(self.size_min_cm, self.size_max_cm), self.size_max_cm
+        ramp = np.clip((d_cm - self.dist_min_cm) / (self.dist_max_cm - self.dist_min_cm),
+                       0.0, 1.0)
+        return hc + (h - hc) * ramp
+
+
+def contact_size_field(tube) -> ContactSizeField:
+    """The size field of the tube ``tube`` (a TubeGeometry): the contact size within half a
+    wall thickness of the strips, the mesh size from two outer radii on."""
+    return ContactSizeField(size_min_cm=tube.contact_mesh_size_cm, size_max_cm=tube.mesh_size_cm,
+                            dist_min_cm=0.5 * tube.wall_thickness_cm,
+                            dist_max_cm=2.0 * tube.outer_radius_cm)
+
+
+def strip_half_angle_rad(tube) -> float:
+    """Half-angle of the facing-wall strip about theta = pi/2 [rad] (at most 85 deg, so that
+    the strip and the rest of the outer circle are both arcs)."""
+    return math.radians(min(tube.contact_half_angle_deg, 85.0))
 
 
 def tube_centreline(cfg: GeometryConfig) -> cl.Centreline:
@@ -51,7 +92,7 @@ def _zone_breaks(cfg: GeometryConfig, line: cl.Centreline) -> np.ndarray:
 
 def _gmsh_model(cfg: GeometryConfig, line: cl.Centreline, r_out: float, r_in: float) -> None:
     """The tagged gmsh model and its mesh (rank 0 only)."""
-    half_angle = np.deg2rad(min(cfg.tube.contact_half_angle_deg, 85.0))
+    half_angle = strip_half_angle_rad(cfg.tube)
     volumes, mids = _sweep(cfg, line, r_out, r_in, half_angle)
     _tag_zones(cfg, line, volumes, mids)
     groups = _tag_boundary(line, volumes, r_out, r_in, half_angle)
@@ -148,17 +189,18 @@ def _tag_boundary(line, volumes, r_out, r_in, half_angle) -> dict:
 
 
 def _generate(cfg, groups) -> None:
-    """Mesh, with finer elements on and near the facing walls, where contact happens."""
+    """Mesh, with finer elements on and near the facing walls, where contact happens
+    (:func:`contact_size_field`)."""
     import gmsh
-    t = cfg.tube
+    sizes = contact_size_field(cfg.tube)
     field = gmsh.model.mesh.field
     dist = field.add("Distance")
     field.setNumbers(dist, "FacesList", groups[CONTACT_1] + groups[CONTACT_2])
     thr = field.add("Threshold")
     field.setNumber(thr, "InField", dist)
-    field.setNumber(thr, "SizeMin", t.contact_mesh_size_cm)
-    field.setNumber(thr, "SizeMax", t.mesh_size_cm)
-    field.setNumber(thr, "DistMin", 0.5 * t.wall_thickness_cm)
-    field.setNumber(thr, "DistMax", 2.0 * t.outer_radius_cm)
+    field.setNumber(thr, "SizeMin", sizes.size_min_cm)
+    field.setNumber(thr, "SizeMax", sizes.size_max_cm)
+    field.setNumber(thr, "DistMin", sizes.dist_min_cm)
+    field.setNumber(thr, "DistMax", sizes.dist_max_cm)
     field.setAsBackgroundMesh(thr)
-    generate_tets(t.mesh_size_cm)
+    generate_tets(sizes.size_max_cm)
