@@ -189,7 +189,7 @@ def _main(ours: list[str], comm) -> int:
             return 0
         if args.command == "results":
             from parallel_gut.failures import EXIT_NUMERICAL, NumericalFailure
-            from parallel_gut.post.results import write as write_results
+            from parallel_gut.bench.paper_results import write as write_results
             try:
                 page = write_results(args.out, args.runs, comm, preset=args.preset)
             except NumericalFailure as failure:   # one scene failed: exit 3 as `run` does

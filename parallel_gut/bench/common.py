@@ -1,4 +1,5 @@
-"""Shared by the benchmarks: output folder, JSON with provenance, figures."""
+"""Shared by the benchmarks: output folder, JSON with provenance, figures (``pyplot``: the
+package's one plotting set-up, parallel_gut/post/plotting.py)."""
 from __future__ import annotations
 
 import platform
@@ -7,6 +8,9 @@ from pathlib import Path
 
 from parallel_gut import compat
 from parallel_gut.io.output import write_json
+from parallel_gut.post.plotting import pyplot
+
+__all__ = ["ISOCHORIC_LAW_03", "prepare", "save", "pyplot"]
 
 #: --set list of the activation law before issue 10 (isochoric, beta 0.3): the law the
 #: committed stability, multirate and mechanics-solver benchmarks were measured on, pinned
@@ -33,10 +37,3 @@ def save(out: Path, name: str, data: dict, comm, figure=None) -> dict:
             figure.savefig(out / f"{name}.png", dpi=120, bbox_inches="tight")
         print(f"wrote {out / (name + '.json')}" + (f" and {name}.png" if figure else ""), flush=True)
     return data
-
-
-def pyplot():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from parallel_gut.config import ConfigError
+from parallel_gut.post.plotting import pyplot
 
 TABLE_KEYS = [("peak_displacement_cm", "peak |u| [cm]"), ("smallest_gap_cm", "smallest gap [cm]"),
               ("peak_contact_pressure_kPa", "peak contact pressure [kPa]"),
@@ -75,9 +76,7 @@ def _map_png(run: dict, field: str, label: str, out: Path):
     series = along_tract(run, field)
     if series is None:
         return None
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     t, s, values = series
     fig, ax = plt.subplots(figsize=(7, 3.6))
     mesh = ax.pcolormesh(t, s, values.T, shading="nearest", cmap="viridis")
@@ -97,9 +96,7 @@ def _curves_png(run: dict, out: Path, probes=None):
     names = [n for n in names if probes is None or n in probes]
     if not names or len(run["data"]) < 2:
         return None
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
     for ax, comp in zip(axes, ("u_x", "u_z", "smc_potential")):
         for n in names:

@@ -1,11 +1,11 @@
-"""``python -m parallel_gut results [--out docs/results.md] [--runs results] [--preset NAME]``:
-the paper's five scenes side by side, with the paper's qualitative findings next to what
-this model gives.
+"""The page of ``python -m parallel_gut results``: the paper's five scenes side by side, with
+the paper's qualitative findings next to what this model gives.
 
-Runs each scene (at the preset: coarse by default, medium or full) into ``RUNS/<scene>``
-unless a complete run of that preset is already there (an interrupted or failed one is run
-again), then writes the Markdown page with the comparison table, the findings and
-the figures of :mod:`parallel_gut.report`.
+This module only reads stored runs and formats them: :func:`write_page` writes the Markdown
+page with the comparison table, the findings and the figures of
+:mod:`parallel_gut.post.report` from the runs in ``RUNS/<scene>``; :func:`stored_run` says
+what a stored run is. Running the scenes that are missing is the study's
+(:mod:`parallel_gut.bench.paper_results`).
 """
 from __future__ import annotations
 
@@ -13,11 +13,8 @@ import json
 from pathlib import Path
 
 import numpy as np
-from mpi4py import MPI
 
-from parallel_gut import config
 from parallel_gut.post import report
-from parallel_gut import simulation
 
 SCENES = ("unconfined", "mesentery", "hernia-moderate", "hernia-severe", "adhesion")
 
@@ -95,7 +92,7 @@ def _fmt_delay(v):
     return "no wave reached s_b in the window" if v is None or not np.isfinite(v) else f"{v:.3g}"
 
 
-def _stored(summary_file: Path) -> tuple[str, bool]:
+def stored_run(summary_file: Path) -> tuple[str, bool]:
     """(the preset a stored run was made with, "" = coarse; whether it is complete: not
     interrupted by a signal, not stopped by a numerical failure)."""
     summary = json.loads(summary_file.read_text())
@@ -103,32 +100,14 @@ def _stored(summary_file: Path) -> tuple[str, bool]:
     return preset, not (summary.get("interrupted") or summary.get("failed"))
 
 
-def write(out_file: str | Path, runs_dir: str | Path, comm=MPI.COMM_WORLD,
-          preset: str = "") -> Path:
-    """Run the scenes missing in ``runs_dir`` at ``preset`` ("" or "coarse": the default
-    resolution), then write the page. A stored run of another preset is an error (the page
-    would mix resolutions)."""
-    runs_dir = Path(runs_dir)
+def write_page(out_file: str | Path, runs_dir: str | Path, preset: str = "") -> Path:
+    """Write the page ``out_file`` (and its figures page ``<stem>-figures.md``) from the
+    complete runs of :data:`SCENES` in ``runs_dir``, made at ``preset`` ("" or "coarse":
+    the default resolution). One process (rank 0)."""
+    runs_dir, out_file = Path(runs_dir), Path(out_file)
     preset = "" if preset == "coarse" else preset
-    sets = [f"scene.preset={preset}"] if preset else []
-    cfgs = {name: config.load(name, sets) for name in SCENES}   # bad preset: fails first
-    for name in SCENES:
-        summary = runs_dir / name / "summary.json"
-        stored, complete = comm.bcast(_stored(summary) if comm.rank == 0 and summary.exists()
-                                      else None, root=0) or (None, False)
-        if stored is not None and (stored if stored != "coarse" else "") != preset:
-            raise config.ConfigError(
-                f"results: {summary.parent} was run at preset {stored or 'coarse'!r}, "
-                f"not {preset or 'coarse'!r}; choose another --runs directory")
-        if not complete:        # missing, interrupted or failed: run it (again) from the start
-            if stored is not None and comm.rank == 0:
-                print(f"results: {summary.parent} holds an incomplete run; running it again",
-                      flush=True)
-            simulation.run_scene(cfgs[name], runs_dir / name, comm)
-    if comm.rank != 0:
-        return Path(out_file)
-    out_file = Path(out_file)
-    page = report.write([runs_dir / n for n in SCENES], out_file.with_name(out_file.stem + "-figures.md"))
+    page = report.write([runs_dir / n for n in SCENES],
+                        out_file.with_name(out_file.stem + "-figures.md"))
     runs = {n: report.read_run(runs_dir / n) for n in SCENES}
     lines = _table(runs, runs_dir, page, preset or "coarse") + _findings(runs)
     out_file.write_text("\n".join(lines) + "\n")

@@ -236,7 +236,7 @@ def collect(folders, references=()) -> dict:
 def plot(study: dict, out_png) -> None:
     """Speed-up / efficiency, per-stage breakdown, mechanics events, Krylov per Newton
     against dofs, contact records per rank, peak memory per rank."""
-    from parallel_gut.bench.common import pyplot
+    from parallel_gut.post.plotting import pyplot
     plt = pyplot()
     runs = study["runs"]
     ranks = np.array([r["ranks"] for r in runs])
