@@ -1,18 +1,10 @@
 """``bench cost-model``: a cost model for the paper's scale (issue 11, item 6), calibrated on
 runs made here, checked against runs made here, and projected to the ``full`` preset.
 
-Runs (each ``python -m parallel_gut SCENE`` in a subprocess, under ``mpirun -n P`` for P > 1,
-one at a time; ``<out>/cost-model-runs/NAME/`` keeps each run's summary and its wall and CPU
-time, and a later call reuses a run that is there -- delete the folder to measure anew):
-
-=============================  ===============================  =====  ===========
-name                           scene                            ranks  role
-=============================  ===============================  =====  ===========
-mesentery-1, -2                mesentery (coarse, warm-up kept)  1, 2  calibration
-mechanics-1, -2                mechanics-activation, 2 s ramp    1, 2  calibration
-mechanics-h025-1               the same on the 0.25 cm mesh         1  calibration
-mechanics-refined-1, -2        mechanics-refined (0.25 cm x8)    1, 2  validation
-=============================  ===============================  =====  ===========
+The runs (five calibration runs of the coarse meshes on 1 and 2 ranks, two validation runs
+of the refined mesh) and how they are measured: :mod:`parallel_gut.bench.cost_model_runs`;
+the figure: :mod:`parallel_gut.bench.cost_model_figure`. This module is the model, its
+calibration, validation and projection.
 
 Model (``predict``): the wall time of a run on P ranks is the sum of
 
@@ -67,33 +59,14 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import resource
-import subprocess
-import sys
-import time
 from pathlib import Path
 
-import numpy as np
-
-from parallel_gut.bench.common import prepare, pyplot, save
+from parallel_gut.bench.common import prepare, save
+from parallel_gut.bench.cost_model_figure import figure
+from parallel_gut.bench.cost_model_runs import CALIBRATION, QUICK_RUNS, RUNS, measure
 from parallel_gut.config import ConfigError, load
 from parallel_gut.mesh.estimate import BASE_BYTES_PER_RANK, bytes_per_cell, estimate_cells
 
-RUNS = {
-    "mesentery-1": ("mesentery", ["output.fields=false"], 1),
-    "mesentery-2": ("mesentery", ["output.fields=false"], 2),
-    "mechanics-1": ("mechanics-activation", ["time.end_time_s=2.0", "output.fields=false"], 1),
-    "mechanics-2": ("mechanics-activation", ["time.end_time_s=2.0", "output.fields=false"], 2),
-    "mechanics-h025-1": ("mechanics-activation", [
-        "time.end_time_s=2.0", "output.fields=false", "geometry.tube.mesh_size_cm=0.25",
-        "geometry.tube.contact_mesh_size_cm=0.175"], 1),
-    "mechanics-refined-1": ("mechanics-refined", [], 1),
-    "mechanics-refined-2": ("mechanics-refined", [], 2),
-}
-QUICK_RUNS = ("mechanics-1", "mechanics-2")
-CALIBRATION = ("mesentery-1", "mesentery-2", "mechanics-1", "mechanics-2", "mechanics-h025-1")
-VALIDATION = ("mechanics-refined-1", "mechanics-refined-2")
 #: Assumptions of the projection (not measurable on one 2-core host)
 LATENCY_S = 2e-6           # one MPI message / one Allreduce stage on the cluster's network
 BANDWIDTH_B_S = 5e9        # per rank
@@ -104,98 +77,6 @@ VERTICES_PER_CELL = 1 / 4.0  # gmsh tube meshes (bench serial-steps: 1/3.0 at 0.
 CELLS_OVER_ESTIMATE = 1.22   # actual / estimated cells at 0.18 cm (bench serial-steps)
 RANKS = (16, 64, 256)
 TOLERANCE = 0.2
-
-
-# --------------------------------------------------------------------------------------------
-# Runs
-def _run(name: str, out: Path) -> dict:
-    folder = out / "cost-model-runs" / name
-    record = folder / "run.json"
-    scene, sets, ranks = RUNS[name]
-    if record.exists() and (folder / "run" / "summary.json").exists():
-        data = json.loads(record.read_text())
-        if data.get("command") == [scene, *sets, ranks]:
-            summary = json.loads((folder / "run" / "summary.json").read_text())
-            return {**data, "summary": _digest(summary)}
-    folder.mkdir(parents=True, exist_ok=True)
-    # yield_when_idle: a rank waiting in MPI gives its core away instead of polling, so that
-    # its CPU time is its work when other jobs share the cores (the load factor below)
-    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               SCOTCH_PTHREAD_NUMBER="1", OMPI_MCA_mpi_yield_when_idle="1")
-    for key in list(env):      # a bench under mpirun must not hand its MPI setup on
-        if key.startswith(("OMPI_COMM_WORLD", "PMIX_", "OMPI_MCA_orte", "PMI_")):
-            env.pop(key)
-    cmd = [sys.executable, "-m", "parallel_gut", scene, "--out", str(folder / "run")]
-    for s in sets:
-        cmd += ["--set", s]
-    if ranks > 1:
-        cmd = ["mpirun", "-n", str(ranks), "--oversubscribe", *cmd]
-    _cache_mesh(scene, sets)
-    print(f"cost-model: running {name}: {' '.join(cmd)}", flush=True)
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.perf_counter()
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
-    wall = time.perf_counter() - t0
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    if proc.returncode != 0:
-        raise RuntimeError(f"cost-model run {name} failed ({proc.returncode}): "
-                           f"{proc.stderr.strip().splitlines()[-1:]}")
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    summary = json.loads((folder / "run" / "summary.json").read_text())
-    data = {"command": [scene, *sets, ranks], "ranks": ranks, "wall_s": wall, "cpu_s": cpu,
-            "load": max(wall / (cpu / ranks), 1.0)}
-    record.write_text(json.dumps(data, indent=1))
-    return {**data, "summary": _digest(summary)}
-
-
-def _cache_mesh(scene: str, sets: list[str]) -> None:
-    """gmsh the run's (coarse) mesh into the cache first, so that no run's set-up includes
-    gmsh (which only the first run of a mesh pays)."""
-    import dataclasses
-
-    from mpi4py import MPI
-
-    from parallel_gut.mesh import build
-    cfg = load(scene, sets)
-    if cfg.geometry.kind == "u-tube":
-        build(dataclasses.replace(cfg.geometry, refinements=0), MPI.COMM_SELF)
-
-
-def _phase(summary: dict, name: str) -> float:
-    return float(summary["phases"].get(name, {}).get("wall_s", 0.0))
-
-
-def _digest(s: dict) -> dict:
-    """What the model uses from a summary.json: counts and phase times."""
-    mech = s["results"].get("mechanics", {})
-    cfg = s["config"]
-    window = s["time_window_s"][1] - s["time_window_s"][0]
-    ep_steps = round(window / cfg["ep"]["dt_s"]) if "ep" in cfg["scene"]["physics"] else 0
-    contact = s["results"].get("contact", {}) or {}
-    return {
-        "cells": s["mesh"]["cells"], "vertices": s["mesh"]["vertices"],
-        "ep_dofs": s["mesh"].get("ep_dofs", 0),
-        "mechanics_dofs": s["mesh"].get("mechanics_dofs", 0),
-        "peak_displacement_cm": s["results"].get("peak_displacement_cm"),
-        "ep_steps": ep_steps, "outputs": _calls(s, "output"),
-        "newton": mech.get("newton_its", 0), "krylov": mech.get("krylov_its", 0),
-        "mech_solves": mech.get("steps", 0),
-        "contact_points": contact.get("paired_points"),
-        "contact_updates": _calls(s, "contact.update"),
-        # without the EP warm-up (computed by the first run of a mesh, then reused)
-        "t_total": _phase(s, "total") - _phase(s, "warmup"), "t_setup": _phase(s, "setup"),
-        "t_warmup": _phase(s, "warmup"),
-        "t_ep": _phase(s, "ep"), "t_mechanics": _phase(s, "mechanics"),
-        "t_krylov": _phase(s, "KSPSolve") - _phase(s, "PCSetUp"),
-        "t_output": _phase(s, "output") + _phase(s, "checkpoint"),
-        "t_contact": sum(_phase(s, p) for p in ("contact.update", "contact.tangent",
-                                                 "contact.refresh")),
-        "peak_rss_MiB": s["memory"]["peak_rss_per_rank_MiB"],
-    }
-
-
-def _calls(s: dict, name: str) -> int:
-    return int(s["phases"].get(name, {}).get("calls", 0))
 
 
 # --------------------------------------------------------------------------------------------
@@ -373,8 +254,8 @@ def _validation(p: dict, runs: dict) -> list[dict]:
 
 def _full_mesh(out: Path, full) -> dict:
     """Cells and vertices of the full preset's mesh: measured by ``bench serial-steps`` (which
-    gmshes it) if its JSON is in ``out`` or docs/bench, else estimated (mesh.estimate.estimate_cells x
-    CELLS_OVER_ESTIMATE, VERTICES_PER_CELL)."""
+    gmshes it) if its JSON is in ``out`` or docs/bench, else estimated
+    (mesh.estimate.estimate_cells x CELLS_OVER_ESTIMATE, VERTICES_PER_CELL)."""
     tube = full.geometry.tube
     for folder in (out, Path(__file__).resolve().parents[2] / "docs" / "bench"):
         path = folder / "serial-steps.json"
@@ -438,53 +319,12 @@ def _projection(p: dict, out_dir: Path) -> dict:
     return out
 
 
-def _figure(validation, projection):
-    plt = pyplot()
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.3))
-    names = [f"{r['run']}" for r in validation]
-    x = np.arange(len(names))
-    axes[0].bar(x - 0.2, [r["measured_s"]["total"] for r in validation], 0.4, label="measured")
-    bars = axes[0].bar(x + 0.2, [r["predicted_s"]["total"] for r in validation], 0.4,
-                       label="model (hatched: out of sample)")
-    for bar, r in zip(bars, validation):
-        if r["role"] == "validation":
-            bar.set_hatch("//")
-    for i, r in enumerate(validation):
-        axes[0].text(i, 1.02 * max(r["measured_s"]["total"], r["predicted_s"]["total"]),
-                     f"{100 * r['error']['total']:+.0f}%", ha="center", fontsize=7)
-    axes[0].set_xticks(x, names, rotation=30, ha="right", fontsize=7)
-    axes[0].set_ylabel("run time on dedicated cores [s]")
-    axes[0].set_title("model vs runs here (wall / load)", fontsize=9)
-    axes[0].legend(fontsize=7)
-    for label, marker in (("full", "o"), ("full x10 cells", "s")):
-        rows = [c for c in projection["cases"] if c["case"] == label]
-        ranks = [c["ranks"] for c in rows]
-        axes[1].loglog(ranks, [c["total_s"] / 3600 for c in rows], marker + "-",
-                       label=f"{label}: total")
-        axes[1].loglog(ranks, [c["coupled_s"] / 3600 for c in rows], marker + "--",
-                       label=f"{label}: coupled 40 s")
-        axes[1].loglog(ranks, [c["total_s_with_measured_w"] / 3600 for c in rows], marker + ":",
-                       color="0.5", label=f"{label}: total, w as measured here")
-        axes[2].loglog(ranks, [c["memory_per_rank_MiB"] for c in rows], marker + "-", label=label)
-    for ax in axes[1:]:
-        ax.set_xticks(list(RANKS), [str(r) for r in RANKS])
-    axes[1].set_xlabel("ranks")
-    axes[1].set_ylabel("projected wall time [h]")
-    axes[1].set_title("full preset: 640 s warm-up + 40 s coupled", fontsize=9)
-    axes[1].legend(fontsize=7)
-    axes[2].set_xlabel("ranks")
-    axes[2].set_ylabel("projected peak memory per rank [MiB]")
-    axes[2].legend(fontsize=7)
-    fig.tight_layout()
-    return fig
-
-
 def run(out_dir, comm, quick: bool = False) -> dict:
     if comm.size > 1:
         raise ConfigError("bench cost-model runs on one rank (it starts its 2-rank runs itself)")
     out = prepare(out_dir, comm)
     names = QUICK_RUNS if quick else tuple(RUNS)
-    runs = {name: _run(name, out) for name in names}
+    runs = {name: measure(name, out) for name in names}
     params = calibrate(runs)
     validation = _validation(params, runs)
     for r in validation:
@@ -501,7 +341,7 @@ def run(out_dir, comm, quick: bool = False) -> dict:
               f"{c['coupled_s'] / 3600:.2f} h), {c['memory_per_rank_MiB']:.0f} MiB/rank",
               flush=True)
     ok = all(r["within_20_percent"] for r in validation)
-    fig = _figure(validation, projection) if projection["cases"] else None
+    fig = figure(validation, projection, RANKS) if projection["cases"] else None
     return save(out, "cost-model", {
         "note": "times: this shared 2-core machine's wall times divided by each run's load "
                 "(wall / CPU per rank), i.e. dedicated-core seconds; counts as measured; "
