@@ -5,7 +5,8 @@
 * :mod:`~parallel_gut.mesh.domain` -- :class:`Domain` (mesh, tags, centreline), GeometryError;
 * :mod:`~parallel_gut.mesh.u_tube` -- the gmsh U-tube; :mod:`~parallel_gut.mesh.slab` -- the slab;
 * :mod:`~parallel_gut.mesh.cache` -- the XDMF mesh cache (:func:`mesh_dir`, :func:`mesh_key`);
-* :mod:`~parallel_gut.mesh.geometry` -- :func:`build`: the domain a GeometryConfig describes.
+* :mod:`~parallel_gut.mesh.geometry` -- :func:`build`: the domain a GeometryConfig describes;
+* :mod:`~parallel_gut.mesh.estimate` -- the mesh's cells and memory, estimated before meshing.
 """
 from parallel_gut.mesh.cache import mesh_dir, mesh_key
 from parallel_gut.mesh.domain import Domain, GeometryError

@@ -19,6 +19,7 @@ the partition, and a restart looks its own local dofs up among the saved keys.
 The rest of the package uses this package's names only (``from parallel_gut.io import
 checkpoint``, then ``checkpoint.save``, ``checkpoint.reader``, ...).
 """
+# (fingerprint, PREVIOUS: names of the single-module version, kept importable from here)
 from parallel_gut.io.checkpoint.fields import Field, on_dofs, on_nodes
 from parallel_gut.io.checkpoint.fingerprints import (fingerprint, mesh_fingerprint,
                                                      partition_fingerprint)
