@@ -289,14 +289,14 @@ def _results(args, comm) -> int:
     """``results``: refuses (exit 2, before any run) to replace a page of another preset,
     then runs the scenes and writes the page; a scene's numerical failure is exit 3."""
     from parallel_gut.failures import EXIT_NUMERICAL, NumericalFailure
-    from parallel_gut.post import results
+    from parallel_gut.bench.paper_results import write as write_results
     page = Path(args.out) if args.out else results_page(args.preset)
     error = comm.bcast(_page_conflict(page, args.preset or "coarse") if comm.rank == 0
                        else None, root=0)
     if error:
         return _fail(comm, error)
     try:
-        page = results.write(page, args.runs, comm, preset=args.preset)
+        page = write_results(page, args.runs, comm, preset=args.preset)
     except NumericalFailure as failure:   # one scene failed: exit 3 as `run` does
         if comm.rank == 0:
             print(f"failed: results: {failure} (step {failure.step}, t = "
@@ -317,7 +317,8 @@ def _scaling_command(args, comm) -> int:
 def _start_run(args, comm) -> int:
     """``run``: the configuration, the mesh's memory and the output directory are checked on
     every rank alike before anything is built (one rank's error is every rank's)."""
-    from parallel_gut.config import ConfigError, check_memory, load
+    from parallel_gut.config import ConfigError, load
+    from parallel_gut.mesh.estimate import check_memory
     from parallel_gut.io.output import OutputError, check_writable
     from parallel_gut.mesh import GeometryError
     cfg, error = None, None
