@@ -6,7 +6,8 @@
        nothing written
  3     numerical failure, stopped cleanly (:class:`NumericalFailure`): the message names the
        step, the time and the quantity; the output directory holds a checkpoint of the last
-       good state and a summary with ``"failed"``
+       good state and a summary with ``"failed"``; a mechanics step that gave up after its
+       cut-backs is the :class:`MechanicsDivergence` kind of it
  75    interrupted by a signal (EX_TEMPFAIL, :class:`Interrupted`): a checkpoint and a summary
        with ``"interrupted": true`` were written; ``--restart DIR/checkpoint`` continues
  1     anything else (a bug): every rank ends, the message is printed
@@ -33,6 +34,19 @@ class NumericalFailure(RuntimeError):
     def as_dict(self) -> dict:
         return {"message": str(self), "step": self.step, "time_s": self.time_s,
                 "quantity": self.quantity}
+
+
+class MechanicsDivergence(NumericalFailure):
+    """A mechanics step failed after the allowed cut-backs: a :class:`NumericalFailure` of
+    the step ``mechanics``; the time is the caller's (:func:`parallel_gut.guards.solve_mechanics`
+    sets it), the quantity the last SNES reason. Here, not beside the solver
+    (mechanics/problem.py raises it), so that whoever drives a solve -- the run's guards, the
+    hernia ring's closing ramp -- catches it without importing the mechanics."""
+
+    def __init__(self, message: str, *, reason: str = "", time_s: float = float("nan")):
+        super().__init__(message, step="mechanics", time_s=time_s,
+                         quantity=f"Newton convergence ({reason})" if reason
+                         else "Newton convergence")
 
 
 class Interrupted(Exception):

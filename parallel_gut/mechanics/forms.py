@@ -8,12 +8,15 @@ For the state w = (u, p) and all (v, q):
         + int_Gamma eta F^-T u . v dA                         mesentery (Robin) springs
         + int_adh eta_a F^-T (u - u_ref) . v dA               adhesion springs
         + int_lumen p_0 J F^-T N . v dA                       lumen follower pressure
-        [+ ring.residual(F, u, v, ds)]                        hernia ring, abdomen springs
+        [+ sum of extra_terms(domain, F, u, v, ds)]           imposed pathologies
         [+ contact.residual(u, v)]                            self-contact
 
 The q-equation is the paper's times -1, which makes the Jacobian symmetric,
 [[A, -B^T], [-B, -zeta L]]. The terms are added in this order (the order fixes the
-generated code, and so the round-off).
+generated code, and so the round-off). The springs and the lumen pressure are the paper's
+model of the wall; an imposed pathology (:mod:`parallel_gut.pathology`: what a scene does to
+the wall from outside) brings its own terms through ``extra_terms``, so that this module
+names none.
 """
 from __future__ import annotations
 
@@ -44,7 +47,6 @@ class MechanicsForms:
     adhesion: object            # DG0 indicator of the adhesion zone
     dx: ufl.Measure
     ds: ufl.Measure
-    ring: object = None         # the hernia ring (mechanics/constriction.py) or None
 
 
 def measures(mesh, facet_tags, cfg: MechanicsConfig) -> tuple[ufl.Measure, ufl.Measure]:
@@ -116,9 +118,11 @@ def _has_cells(indicator, mesh) -> bool:
 
 
 def build(domain, cfg: MechanicsConfig, state, activation, fibres, material,
-          contact=None) -> MechanicsForms:
+          contact=None, extra_terms=()) -> MechanicsForms:
     """The residual and Jacobian on the mixed ``state`` for the strains and lumen pressure of
-    ``activation`` (:class:`~parallel_gut.mechanics.activation.ActivationState`)."""
+    ``activation`` (:class:`~parallel_gut.mechanics.activation.ActivationState`).
+    ``extra_terms``: callables ``(domain, F, u, v, ds) -> [forms]``, each form added in turn
+    after the lumen pressure (e.g. :meth:`parallel_gut.pathology.Pathology.residual_terms`)."""
     mesh = domain.mesh
     dx, ds = measures(mesh, domain.facet_tags, cfg)
     W = state.function_space
@@ -146,14 +150,12 @@ def build(domain, cfg: MechanicsConfig, state, activation, fibres, material,
                                   u if u_ref is None else u - u_ref, v, ds,
                                   rb.adhesion_on_lumen)
     R = R + lumen_pressure_residual(activation.lumen_pressure, F, v, ds, mesh)
-    ring = None
-    if cfg.constriction.enabled:
-        from parallel_gut.mechanics.constriction import HerniaRing
-        ring = HerniaRing(domain, cfg.constriction)
-        R = R + ring.residual(F, u, v, ds)
+    for terms in extra_terms:
+        for term in terms(domain, F, u, v, ds):
+            R = R + term
     if contact is not None:
         R = R + contact_residual(contact, u, v)
     return MechanicsForms(
         residual=R, jacobian=ufl.derivative(R, state, dw),
         pressure_mass=pressure_mass(material.mu, ufl.split(dw)[1], q, dx),
-        u=u, v=v, F=F, J=J, zeta=zeta, eta=eta, adhesion=adhesion, dx=dx, ds=ds, ring=ring)
+        u=u, v=v, F=F, J=J, zeta=zeta, eta=eta, adhesion=adhesion, dx=dx, ds=ds)

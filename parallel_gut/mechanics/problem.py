@@ -16,8 +16,15 @@ perturbs J - 1 by O(h^2)), or Taylor-Hood P2-P1 (zeta = 0).
 
 A step (new activation and lumen pressure) is reached in increments: an increment whose
 Newton solve diverges is halved and retried, a converged one lets the next grow again; after
-``max_cutbacks`` halvings the step fails with :class:`MechanicsDivergence`, whose message
-lists the SNES reasons.
+``max_cutbacks`` halvings the step fails with
+:class:`~parallel_gut.failures.MechanicsDivergence`, whose message lists the SNES reasons.
+``solve(increments=...)`` takes other continuation settings for one solve (a caller that
+ramps a load of its own and cuts that back itself allows none).
+
+Extra residual terms (``extra_terms``): callables ``(domain, F, u, v, ds) -> [forms]`` added
+after the lumen pressure and before the contact (:func:`parallel_gut.mechanics.forms.build`);
+the imposed pathologies' terms (:mod:`parallel_gut.pathology`) come in this way, so that
+nothing here names one.
 
 Contact (optional): a contact model (:class:`parallel_gut.contact.protocol.ContactModel`)
 built on ``spaces.displacement_space`` by whoever builds both, with
@@ -38,9 +45,9 @@ from dolfinx import fem
 from mpi4py import MPI
 
 from parallel_gut import compat
-from parallel_gut.config import MechanicsConfig
+from parallel_gut.config import IncrementConfig, MechanicsConfig
 from parallel_gut.contact.loop import ContactLoop, LoopResult, snes_hooks
-from parallel_gut.failures import NumericalFailure
+from parallel_gut.failures import MechanicsDivergence
 from parallel_gut.io import checkpoint
 from parallel_gut.mechanics import boundary_conditions as bc
 from parallel_gut.mechanics import fibres as fibre_fields
@@ -54,17 +61,6 @@ from parallel_gut.timing import Timer
 
 SOLVE_PHASE = "mechanics.solve"
 COUNTERS = ("steps", "increments", "cutbacks", "newton_its", "krylov_its")
-
-
-class MechanicsDivergence(NumericalFailure):
-    """A mechanics step failed after the allowed cut-backs: a :class:`NumericalFailure` of
-    the step ``mechanics``; the time is the caller's (:func:`parallel_gut.guards.solve_mechanics`
-    sets it), the quantity the last SNES reason."""
-
-    def __init__(self, message: str, *, reason: str = "", time_s: float = float("nan")):
-        super().__init__(message, step="mechanics", time_s=time_s,
-                         quantity=f"Newton convergence ({reason})" if reason
-                         else "Newton convergence")
 
 
 @dataclass
@@ -90,12 +86,13 @@ class Mechanics:
 
     def __init__(self, domain, cfg: MechanicsConfig, spaces: MixedSpaces | None = None,
                  contact=None, fibres=None, material=None, dirichlet=None,
-                 prefix: str = PREFIX, timer: Timer | None = None):
+                 prefix: str = PREFIX, timer: Timer | None = None, extra_terms=()):
         """``spaces``: the mixed space (made here if not given; the contact model must live
         on its displacement space). ``contact``: a contact model or None. ``fibres``
         (:class:`fibres.Fibres`), ``material`` (:class:`material.Material`): defaults from
         the centreline and the zone table. ``dirichlet``: callable W -> list of DirichletBCs
-        replacing the clamped ends (e.g. symmetry planes in tests)."""
+        replacing the clamped ends (e.g. symmetry planes in tests). ``extra_terms``:
+        residual terms of :func:`forms.build` (module doc), e.g. an imposed pathology's."""
         self.domain, self.cfg, self.contact = domain, cfg, contact
         mesh = self.mesh = domain.mesh
         self.comm = mesh.comm
@@ -120,7 +117,8 @@ class Mechanics:
         self.material = material if material is not None else Material(
             mesh, domain.cell_tags, cfg.material)
         self.forms = mechanics_forms.build(domain, cfg, self.state, self.activation,
-                                           self.fibres, self.material, contact)
+                                           self.fibres, self.material, contact,
+                                           extra_terms)
         self.bcs = self._dirichlet_bcs(dirichlet)
         self.problem, self._fieldsplit = snes_problem(
             self.forms, self.state, self.bcs, self.spaces, cfg.linear_solver, prefix,
@@ -182,12 +180,14 @@ class Mechanics:
         self._sync()
         return self.displacement
 
-    def solve(self) -> StepReport:
+    def solve(self, increments: IncrementConfig | None = None) -> StepReport:
         """Reach the target activation/pressure in increments (see the module doc), then the
-        contact's outer loop."""
+        contact's outer loop. ``increments``: the continuation settings of this solve
+        (default ``cfg.increments``)."""
         with self.timer.phase(SOLVE_PHASE):
             report, result = StepReport(), LoopResult()
-            self._increments(report, result)
+            self._increments(report, result, increments if increments is not None
+                               else self.cfg.increments)
             self.activation.accept()
             self.loop.outer_loop(result)
             if not result.solved:
@@ -203,11 +203,11 @@ class Mechanics:
         self._count(report)
         return report
 
-    def _increments(self, report: StepReport, result: LoopResult) -> None:
+    def _increments(self, report: StepReport, result: LoopResult,
+                    inc: IncrementConfig) -> None:
         """Load continuation from the accepted to the target activation with cut-backs; each
         increment is one round of the contact loop's pairing rounds (one Newton solve
         without contact)."""
-        inc = self.cfg.increments
         done, step = 0.0, inc.initial_fraction
         while done < 1.0:
             trial = min(1.0, done + step)
