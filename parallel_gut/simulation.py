@@ -3,10 +3,20 @@
 :func:`build` makes only the parts of the model the scene's ``scene.physics`` lists: the
 tagged mesh, the electrophysiology and its time integrator, the mechanics on its mixed (u, p)
 spaces with the self-contact on the same displacement space, the staggered coupling and the
-recorder. :func:`run` starts from the EP warm-up (stored and reused) or a checkpoint, then
+recorder, and the imposed pathologies the configuration asks for
+(:func:`parallel_gut.pathology.configured`: their retagging, contact pairs and residual
+terms go in where the protocol says; nothing here names one). :func:`run` starts from the EP
+warm-up (:mod:`parallel_gut.warmup`) or a checkpoint, lets the pathologies prepare, then
 repeats :func:`advance` -- one coupled step, EP -> activation -> mechanics -- up to each
 output time, records, checkpoints, and writes the summary. The Hertz benchmark is a scene of
 its own (2-D, two bodies): :func:`run_scene` dispatches to it.
+
+One state: :meth:`Simulation.state` / :meth:`Simulation.set_state` -- the components'
+``checkpoint()`` aggregated -- are what a checkpoint file holds (:func:`save`,
+:func:`restore`), what a restart reads, and the last good state kept at the start of every
+output interval, which a run stopped by a NumericalFailure writes as its checkpoint. The
+two abnormal endings, interrupted (exit 75) and failed (exit 3), sit side by side at the end
+of :func:`run`.
 
 Data flow of one step (docs/architecture.md has the diagram):
 
@@ -16,18 +26,16 @@ Data flow of one step (docs/architecture.md has the diagram):
 """
 from __future__ import annotations
 
-import dataclasses
-import hashlib
+import copy
 import json
 import resource
-import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
 
-from parallel_gut import compat, guards, mesh
+from parallel_gut import compat, guards, mesh, pathology
 from parallel_gut.config import Config, to_dict
 from parallel_gut.coupling import StaggeredCoupling
 from parallel_gut.failures import Interrupted, NumericalFailure
@@ -35,6 +43,7 @@ from parallel_gut.io import checkpoint, signals
 from parallel_gut.io.output import RunOutput
 from parallel_gut.recorder import Recorder
 from parallel_gut.timing import Timer
+from parallel_gut.warmup import advance_ep, warm_up
 
 
 @dataclass
@@ -50,18 +59,71 @@ class Simulation:
     integrator: object = None
     mechanics: object = None
     contact: object = None
-    last_good: object = None    # guards.LastGood: the state a failure checkpoint holds
+    pathologies: list = field(default_factory=list)   # parallel_gut.pathology.Pathology
+    #: (arrays, meta) of :meth:`state` at the start of the output interval: what the
+    #: checkpoint of a run stopped by a NumericalFailure holds
+    last_good: tuple | None = None
+
+    def _drive_space(self):
+        """The space of the potential the coupling compares (None without EP)."""
+        return self.ep.smc_potential.function_space if self.ep is not None else None
+
+    def state(self, t: float) -> tuple[dict, dict]:
+        """The whole state of the loop at ``t``: (arrays, meta) of the coupling, EP,
+        mechanics (with its contact; arrays ``mech_*``) and the pathologies that have one
+        (``<name>_*``, ``meta["pathology"][name]``), each array an io.checkpoint Field keyed
+        by the mesh's input numbering, so that it restarts on any rank count."""
+        arrays, meta = self.coupling.checkpoint(self._drive_space())
+        meta = {"t": float(t), "scene": self.cfg.scene.name, **meta}
+        if self.integrator is not None:
+            a, m = self.integrator.checkpoint()
+            arrays.update(a)
+            meta["ep"] = m
+        if self.mechanics is not None:
+            a, m = self.mechanics.checkpoint()
+            arrays.update({f"mech_{k}": v for k, v in a.items()})
+            meta["mechanics"] = m
+        for p in self.pathologies:
+            a, m = p.checkpoint()
+            if a or m:
+                arrays.update({f"{p.name}_{k}": v for k, v in a.items()})
+                meta.setdefault("pathology", {})[p.name] = m
+        return arrays, meta
+
+    def set_state(self, arrays, meta: dict) -> float:
+        """Put a :meth:`state` back into the models (``arrays``: its dict or a checkpoint
+        read back, io.checkpoint.reader); returns its time."""
+        if self.integrator is not None:
+            self.integrator.restore(arrays, meta["ep"])
+        if self.mechanics is not None:
+            self.mechanics.restore(_prefixed(arrays, "mech_"), meta["mechanics"])
+        for p in self.pathologies:
+            if p.name in meta.get("pathology", {}):
+                p.restore(_prefixed(arrays, f"{p.name}_"), meta["pathology"][p.name])
+        self.coupling.restore(arrays, meta, self._drive_space())
+        return float(meta["t"])
+
+    def keep_last_good(self, t: float) -> None:
+        """Remember the state at ``t`` (a good state: it passed the guards) as a copy."""
+        self.last_good = copy.deepcopy(self.state(t))
+
+
+def _prefixed(arrays, prefix: str):
+    """The arrays named ``prefix + name``, under ``name``."""
+    if hasattr(arrays, "sub"):                   # a checkpoint read back
+        return arrays.sub(prefix)
+    return {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
 
 
 def build(cfg: Config, comm=MPI.COMM_WORLD, timer: Timer | None = None) -> Simulation:
     """Mesh, models, coupling and recorder of the scene ``cfg`` (collective)."""
     timer = timer or Timer(comm)
     physics = set(cfg.scene.physics)
+    pathologies = pathology.configured(cfg)
     with timer.phase("geometry"):
         domain = mesh.build(cfg.geometry, comm)
-        if "mechanics" in physics and cfg.mechanics.constriction.enabled:  # hernia ring
-            from parallel_gut.mechanics.constriction import with_lumen_halves
-            domain = with_lumen_halves(domain)
+        for p in pathologies:
+            domain = p.retag(domain)
     with timer.phase("setup"):
         ep = integrator = mechanics = contact = None
         if "ep" in physics:
@@ -72,37 +134,36 @@ def build(cfg: Config, comm=MPI.COMM_WORLD, timer: Timer | None = None) -> Simul
             from parallel_gut.mechanics import Mechanics, MixedSpaces
             spaces = MixedSpaces(domain.mesh, cfg.mechanics.element)
             if "contact" in physics and cfg.contact.enabled:
-                contact = _self_contact(cfg, domain, spaces, timer)
+                contact = _self_contact(cfg, domain, spaces, pathologies, timer)
             mechanics = Mechanics(domain, cfg.mechanics, spaces=spaces, contact=contact,
-                                  timer=timer)
+                                  timer=timer,
+                                  extra_terms=[p.residual_terms for p in pathologies])
         coupling = StaggeredCoupling(cfg, comm, has_ep=ep is not None)
         recorder = Recorder(cfg, domain, ep, mechanics, contact)
     return Simulation(cfg, comm, timer, domain, coupling, recorder, ep, integrator,
-                      mechanics, contact)
+                      mechanics, contact, pathologies)
 
 
-def _self_contact(cfg: Config, domain, spaces, timer):
-    """Self-contact of the two facing walls on the mechanics' displacement space; the
-    automatic penalty scales with E = 6 mu (incompressible, Psi = mu (I1 - 3))."""
+def _self_contact(cfg: Config, domain, spaces, pathologies, timer):
+    """Self-contact of the two facing walls on the mechanics' displacement space, with what
+    the pathologies do to it and the pairs they add (several pairs: one ContactPairs, the
+    walls first); the automatic penalty scales with E = 6 mu (incompressible,
+    Psi = mu (I1 - 3))."""
     from parallel_gut.contact import SelfContact
+    from parallel_gut.contact.self_contact import ContactPairs
     from parallel_gut.mesh.tags import CONTACT_1, CONTACT_2
+    stiffness_kPa = 6.0 * cfg.mechanics.material.healthy.mu_kPa
     walls = SelfContact(domain.mesh, domain.facet_tags, (CONTACT_1, CONTACT_2),
-                        spaces.displacement_space, cfg.contact,
-                        stiffness_kPa=6.0 * cfg.mechanics.material.healthy.mu_kPa,
+                        spaces.displacement_space, cfg.contact, stiffness_kPa=stiffness_kPa,
                         jacobian_numbering=spaces.displacement_jacobian_numbering(),
                         timer=timer)
-    if cfg.contact.tie_zone:        # the adhesion binding the facing walls to each other
-        from parallel_gut.mesh.tags import ZONE_ID
-        nodes = spaces.displacement_space.tabulate_dof_coordinates()
-        walls.tie(domain.zone_of_points(nodes) == ZONE_ID[cfg.contact.tie_zone])
-    ring = cfg.mechanics.constriction
-    if not (ring.enabled and ring.lumen_contact):
+    pairs, loop_cfg = {"walls": walls}, cfg.contact
+    for p in pathologies:
+        pairs.update(p.contact_pairs(walls, domain, spaces, stiffness_kPa, timer))
+        loop_cfg = p.contact_settings(loop_cfg)
+    if len(pairs) == 1 and loop_cfg == cfg.contact:
         return walls
-    from parallel_gut.contact.self_contact import ContactPairs   # + the hernia's closed lumen
-    from parallel_gut.mechanics.constriction import lumen_contact
-    return ContactPairs({"walls": walls, "lumen": lumen_contact(
-        domain, spaces, cfg.contact, ring, 6.0 * cfg.mechanics.material.healthy.mu_kPa, timer)},
-        cfg=dataclasses.replace(cfg.contact, max_pairing_iterations=ring.pairing_rounds))
+    return ContactPairs(pairs, cfg=loop_cfg)
 
 
 # --------------------------------------------------------------------------------------------
@@ -113,7 +174,7 @@ def advance(sim: Simulation, t: float, t_output: float, stop=None):
     collective callable asked after each coupled step short of ``t_output``; when it says
     True the call returns early, with the time reached in place of t_output."""
     report = None
-    guards.keep_last_good(sim, t)
+    sim.keep_last_good(t)
     while t < t_output - 1e-12:
         t_mech = sim.coupling.next_time(t, t_output)
         # 1. Electrophysiology: PETSc TS (or splitting) up to the next mechanics time, the
@@ -127,7 +188,7 @@ def advance(sim: Simulation, t: float, t_output: float, stop=None):
                 if t_ep < t_mech - 1e-12:
                     with sim.timer.phase("output"):
                         sim.recorder.trace(t_ep, mechanics=False)
-            guards.check_ep(sim, t_mech)
+            guards.check_ep(sim.ep, sim.integrator, t_mech, sim.comm)
         # 2. Activation from the SMC potential (or prescribed), 3. mechanics (SNES) with
         #    springs and self-contact -- only when the activation moved.
         if sim.mechanics is not None:
@@ -159,11 +220,11 @@ def _mechanics_step(sim: Simulation, t: float, t_next: float):
     mech = sim.mechanics
     if sim.ep is None:
         mech.set_prescribed_activation(t_next)
-        return guards.solve_mechanics(sim, t_next)
+        return guards.solve_mechanics(mech, t_next)
     if not sim.coupling.mechanics_due(sim.ep.smc_potential.x.array):
         return None
     mech.set_activation(sim.ep.smc_potential, dt=t_next - t)
-    report = guards.solve_mechanics(sim, t_next)
+    report = guards.solve_mechanics(mech, t_next)
     sim.coupling.solved()
     return report
 
@@ -177,52 +238,55 @@ def run(sim: Simulation, out_dir, restart: str | None = None) -> dict:
     time grid as the run that wrote it (output times count from the run's original start,
     carried in the checkpoint as ``output_origin_s``).
 
-    A stop signal (SIGTERM, SIGINT, SIGUSR1: :mod:`parallel_gut.io.signals`) ends the run at
-    the next step boundary all ranks agree on -- after the coupled step it is in, after an
-    output, or between chunks of EP steps in the warm-up --: ``checkpoint/`` of the state
-    there, ``summary.json`` with ``"interrupted": true`` and ``"time_reached_s"``, the output
-    moved into place, and :class:`parallel_gut.failures.Interrupted` raised (exit status 75)."""
+    Two abnormal endings, each with ``checkpoint/``, ``summary.json`` and the output moved
+    into place: a stop signal (SIGTERM, SIGINT, SIGUSR1: :mod:`parallel_gut.io.signals`)
+    ends the run at the next step boundary all ranks agree on -- after the coupled step it
+    is in, after an output, or between chunks of EP steps in the warm-up -- with
+    :func:`_end_interrupted` (the state there; ``"interrupted": true``; then
+    :class:`parallel_gut.failures.Interrupted`, exit status 75); a
+    :class:`~parallel_gut.failures.NumericalFailure` with :func:`_end_failed` (the last good
+    state; ``"failed"``; then re-raised, exit status 3)."""
     cfg, comm, timer = sim.cfg, sim.comm, sim.timer
     has_warmup = sim.ep is not None and cfg.warmup.duration_s > 0
     origin = cfg.warmup.duration_s if has_warmup else 0.0   # where the output grid starts
-    t_start, warmup_info = 0.0, None
+    t_start = 0.0
     if restart is not None:
         with timer.phase("restart"):
             t_start = restore(restart, sim)
         origin = _checkpoint_origin(restart, origin)
-    state = {"t_start": t_start, "warmup": warmup_info}
+    window = {"t_start": t_start, "warmup": None, "origin": origin, "restart": restart}
     with signals.handled(), RunOutput(out_dir, comm) as output:
         try:
-            return _run_in(sim, output, restart, origin, state)
+            return _run_in(sim, output, window)
         except signals.StopRequested as stop:
             t_stop = stop.t
-            summary = _end_interrupted(sim, output, t_stop, origin, state, restart)
-        except NumericalFailure as failure:  # exit 3: checkpoint of the last good state
-            guards.end_failed(sim, output, failure, lambda t: _failed_summary(
-                sim, t, state, restart), lambda folder, s, t: save(
-                folder, s, t, {"output_origin_s": origin}))
+            summary = _end_interrupted(sim, output, t_stop, window)
+        except NumericalFailure as failure:
+            _end_failed(sim, output, failure, window)
             raise
     raise Interrupted(t_stop, str(Path(out_dir) / "checkpoint"), summary)
 
 
-def _run_in(sim: Simulation, output: RunOutput, restart, origin: float, state: dict) -> dict:
-    """The body of :func:`run` inside its output directory: warm-up, time loop, end."""
+def _run_in(sim: Simulation, output: RunOutput, window: dict) -> dict:
+    """The body of :func:`run` inside its output directory: warm-up, the pathologies'
+    preparation, time loop, end. ``window``: where the run starts (``t_start``, ``origin`` of
+    the output grid, ``restart``), and the warm-up's summary entry once it is known."""
     cfg, comm, timer, recorder = sim.cfg, sim.comm, sim.timer, sim.recorder
-    t_start = state["t_start"]
+    t_start, origin = window["t_start"], window["origin"]
     stop = lambda: signals.stop_requested(comm)  # noqa: E731 -- collective
     if t_start < origin - 1e-12:     # the EP warm-up: from 0, or continued from a checkpoint
         with timer.phase("warmup"):
-            if restart is None:
-                state["warmup"] = warm_up(sim)
+            if window["restart"] is None:
+                window["warmup"] = warm_up(cfg, sim.integrator, sim.domain.mesh, comm)
             else:
-                advance_ep(sim, origin)
-                state["warmup"] = {"reused": False, "continued_from_s": t_start}
-        state["t_start"] = t_start = origin
+                advance_ep(sim.integrator, origin, cfg.ep.dt_s, comm)
+                window["warmup"] = {"reused": False, "continued_from_s": t_start}
+        window["t_start"] = t_start = origin
         sim.integrator.activation.reset()  # activation times of the coupled window only
-    ring = sim.mechanics.forms.ring if sim.mechanics is not None else None
-    if ring is not None:  # the hernia ring closes before the coupled window starts
+    if sim.mechanics is not None and sim.pathologies:   # e.g. a ring closing before the window
         with timer.phase("mechanics"):
-            ring.close(sim.mechanics) if t_start <= origin + 1e-12 else ring.set_closed()
+            for p in sim.pathologies:
+                p.prepare(sim.mechanics, t_start, first=t_start <= origin + 1e-12)
     if stop():
         raise signals.StopRequested(t_start)
 
@@ -231,6 +295,7 @@ def _run_in(sim: Simulation, output: RunOutput, restart, origin: float, state: d
     times = grid[grid > t_start + 1e-12]
     t, report = t_start, None
     if sim.mechanics is not None and sim.ep is None:  # prescribed activation at t_start
+        sim.keep_last_good(t)
         with timer.phase("mechanics"):
             report = _mechanics_step(sim, t, t)
     if np.any(np.abs(grid - t_start) <= 1e-9 * max(1.0, abs(t_start))):
@@ -252,31 +317,49 @@ def _run_in(sim: Simulation, output: RunOutput, restart, origin: float, state: d
             raise signals.StopRequested(t)
     with timer.phase("checkpoint"):
         save(output.path("checkpoint"), sim, t, {"output_origin_s": origin})
-    summary = _summary(sim, recorder.results(sim.integrator, sim.coupling),
-                       [t_start, t], state["warmup"], restart)
+    summary = _summary(sim, recorder.results(sim.integrator, sim.coupling), [t_start, t],
+                       window["warmup"], window["restart"])
     summary.update(interrupted=False, time_reached_s=float(t))
     output.finish(summary)
     return summary
 
 
-def _end_interrupted(sim: Simulation, output: RunOutput, t: float, origin: float,
-                     state: dict, restart) -> dict:
-    """The clean ending of a stopped run at ``t``: checkpoint, summary, output in place."""
+def _ending_summary(sim: Simulation, t: float, window: dict, interrupted: bool = False) -> dict:
+    """The summary of a run that ends early at ``t`` (a stop, the last good state); the
+    results of what was recorded, if anything was."""
+    results = sim.recorder.results(sim.integrator, sim.coupling) if sim.recorder.times else {}
+    summary = _summary(sim, results, [window["t_start"], t], window["warmup"],
+                       window["restart"])
+    summary.update(interrupted=interrupted, time_reached_s=float(t))
+    return summary
+
+
+def _end_interrupted(sim: Simulation, output: RunOutput, t: float, window: dict) -> dict:
+    """The clean ending of a stopped run at ``t``: checkpoint of the state there, summary,
+    output in place."""
     with sim.timer.phase("checkpoint"):
-        save(output.path("checkpoint"), sim, t, {"output_origin_s": origin})
-    results = sim.recorder.results(sim.integrator, sim.coupling) if sim.recorder.times else {}
-    summary = _summary(sim, results, [state["t_start"], t], state["warmup"], restart)
-    summary.update(interrupted=True, time_reached_s=float(t), signal=signals.stop_signal())
+        save(output.path("checkpoint"), sim, t, {"output_origin_s": window["origin"]})
+    summary = _ending_summary(sim, t, window, interrupted=True)
+    summary["signal"] = signals.stop_signal()
     output.finish(summary)
     return summary
 
 
-def _failed_summary(sim: Simulation, t, state: dict, restart) -> dict:
-    """The summary of a run stopped by a NumericalFailure; ``t``: the last good time."""
-    results = sim.recorder.results(sim.integrator, sim.coupling) if sim.recorder.times else {}
-    t = state["t_start"] if t is None else t
-    summary = _summary(sim, results, [state["t_start"], t], state["warmup"], restart)
-    summary.update(interrupted=False, time_reached_s=float(t))
+def _end_failed(sim: Simulation, output: RunOutput, failure: NumericalFailure,
+                window: dict) -> dict:
+    """The clean ending of a run stopped by ``failure`` (collective): the summary up to the
+    last good state (the time reached: its time; the run's start if none was kept),
+    ``checkpoint/`` of that state -- finite fields that ``--restart`` can continue from,
+    e.g. with a smaller step --, ``summary["failed"]``, the output in place. Returns the
+    summary; the caller re-raises (exit status 3)."""
+    good = sim.last_good
+    t_good = good[1]["t"] if good is not None else None
+    summary = _ending_summary(sim, window["t_start"] if t_good is None else t_good, window)
+    if good is not None:
+        _write(output.path("checkpoint"), sim, *good, {"output_origin_s": window["origin"]})
+    summary["failed"] = {**failure.as_dict(), "last_good_time_s": t_good,
+                         "checkpoint": "checkpoint" if good is not None else None}
+    output.finish(summary)
     return summary
 
 
@@ -288,27 +371,6 @@ def _checkpoint_origin(folder, default: float) -> float:
     except (OSError, ValueError, checkpoint.CheckpointError):
         return default
     return float(meta.get("output_origin_s", default))
-
-
-#: EP steps between two stop checks of the warm-up (EP alone, no outputs)
-WARMUP_CHUNK_STEPS = 50
-
-
-def advance_ep(sim: Simulation, t_end: float) -> None:
-    """The EP alone (the warm-up) to ``t_end``, in chunks of :data:`WARMUP_CHUNK_STEPS` steps
-    of ``ep.dt_s`` (fixed chunk ends k * chunk, so a run continued from a chunk end steps
-    alike) with a stop check between them; raises :class:`signals.StopRequested` at the end
-    of a chunk when the ranks agreed to stop; ``ep.state`` holds the state reached.
-    Collective."""
-    integrator = sim.integrator
-    chunk = WARMUP_CHUNK_STEPS * sim.cfg.ep.dt_s
-    while integrator.t < t_end - 1e-12:
-        k = np.floor(integrator.t / chunk + 1e-9) + 1
-        integrator.advance(min(k * chunk, t_end))
-        if integrator.t < t_end - 1e-12 and signals.stop_requested(sim.comm):
-            integrator.sync()
-            raise signals.StopRequested(integrator.t)
-    integrator.sync()
 
 
 def run_scene(cfg: Config, out_dir, comm=MPI.COMM_WORLD, restart: str | None = None) -> dict:
@@ -355,82 +417,20 @@ def _summary(sim: Simulation, results: dict, window, warmup_info, restart) -> di
 
 
 # --------------------------------------------------------------------------------------------
-# Warm-up and checkpoints: each component checkpoints its own state; this only aggregates.
-def _warmup_key(cfg: Config) -> dict:
-    return {"geometry": to_dict(cfg.geometry), "ep": to_dict(cfg.ep),
-            "duration_s": cfg.warmup.duration_s, "mesh": mesh.mesh_key(cfg.geometry)}
-
-
-def _warmup_folder(cfg: Config, ranks: int | None = None) -> Path:
-    """Where the EP warm-up of this mesh, EP configuration and duration lives (any rank count
-    reads it: checkpoints are partition independent). ``ranks``: the folder of earlier
-    versions, one per rank count (format 1, read on that rank count only)."""
-    key = _warmup_key(cfg)
-    if ranks is not None:
-        key["ranks"] = ranks
-    digest = hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
-    return mesh.mesh_dir().parent / "checkpoints" / f"warmup-{digest}"
-
-
-def warm_up(sim: Simulation) -> dict:
-    """EP alone from 0 to ``warmup.duration_s``: loaded from its checkpoint if one exists
-    for the same mesh, EP parameters and duration (written on any rank count), else computed
-    and stored."""
-    cfg, comm, integrator = sim.cfg, sim.comm, sim.integrator
-    folder = _warmup_folder(cfg)
-    if cfg.warmup.reuse:
-        for candidate in (folder, _warmup_folder(cfg, ranks=comm.size)):
-            try:
-                stored = checkpoint.reader(candidate, comm, sim.domain.mesh)
-            except checkpoint.CheckpointError:   # none, another mesh, another partition
-                continue
-            integrator.restore(stored, stored.meta)
-            if candidate != folder:              # an earlier version's: store it anew
-                arrays, meta = integrator.checkpoint()
-                checkpoint.save(folder, comm, arrays, meta, mesh=sim.domain.mesh)
-            return {"reused": True, "folder": str(folder)}
-    advance_ep(sim, cfg.warmup.duration_s)   # in chunks, stop checks between them
-    integrator.sync()
-    if cfg.warmup.reuse:
-        arrays, meta = integrator.checkpoint()
-        try:
-            checkpoint.save(folder, comm, arrays, meta, mesh=sim.domain.mesh)
-        except checkpoint.CheckpointError as err:   # a cache: the run goes on without it
-            if comm.rank == 0:
-                print(f"note: EP warm-up not stored: {err}", file=sys.stderr, flush=True)
-    return {"reused": False, "folder": str(folder), "steps": integrator.steps}
-
-
-def _drive_space(sim: Simulation):
-    """The space of the potential the coupling compares (None without EP)."""
-    return sim.ep.smc_potential.function_space if sim.ep is not None else None
-
-
+# Checkpoint files: the simulation's state() on disk (io/checkpoint.py is the format).
 def save(folder, sim: Simulation, t: float, extra_meta: dict | None = None) -> None:
-    """The whole state of the loop: EP, mechanics (with its contact), coupling; keyed by the
-    mesh's input numbering, so that it restarts on any rank count (io/checkpoint.py).
-    ``extra_meta``: keys of the run passed through to meta.json (``output_origin_s``)."""
-    arrays, meta = sim.coupling.checkpoint(_drive_space(sim))
-    meta = {**(extra_meta or {}), "t": float(t), "scene": sim.cfg.scene.name, **meta}
-    if sim.integrator is not None:
-        a, m = sim.integrator.checkpoint()
-        arrays.update(a)
-        meta["ep"] = m
-    if sim.mechanics is not None:
-        a, m = sim.mechanics.checkpoint()
-        arrays.update({f"mech_{k}": v for k, v in a.items()})
-        meta["mechanics"] = m
-    checkpoint.save(folder, sim.comm, arrays, meta, mesh=sim.domain.mesh)
+    """:meth:`Simulation.state` at ``t`` as the checkpoint ``folder``, readable on any rank
+    count. ``extra_meta``: keys of the run passed through to meta.json (``output_origin_s``)."""
+    _write(folder, sim, *sim.state(t), extra_meta)
+
+
+def _write(folder, sim: Simulation, arrays: dict, meta: dict, extra_meta: dict | None) -> None:
+    checkpoint.save(folder, sim.comm, arrays, {**(extra_meta or {}), **meta},
+                    mesh=sim.domain.mesh)
 
 
 def restore(folder, sim: Simulation) -> float:
     """Load a checkpoint of :func:`save` (written on any rank count; refused for another mesh
     or scene) into the built models; returns its time."""
     stored = checkpoint.reader(folder, sim.comm, sim.domain.mesh, scene=sim.cfg.scene.name)
-    meta = stored.meta
-    if sim.integrator is not None:
-        sim.integrator.restore(stored, meta["ep"])
-    if sim.mechanics is not None:
-        sim.mechanics.restore(stored.sub("mech_"), meta["mechanics"])
-    sim.coupling.restore(stored, meta, _drive_space(sim))
-    return float(meta["t"])
+    return sim.set_state(stored, stored.meta)

@@ -1,4 +1,4 @@
-"""The strangulating hernia (paper Sec. 4.4; mechanics/constriction.py): the ring closes the
+"""The strangulating hernia (paper Sec. 4.4; pathology/hernia_ring.py): the ring closes the
 lumen of the strangulation zone and the closed lumen is a contact; the severe case presses
 it harder and its abdominal springs hold the pre-strangulation zone.
 
@@ -13,7 +13,7 @@ from mpi4py import MPI
 
 from parallel_gut import config, simulation
 from parallel_gut.io.probes import PointProbes
-from parallel_gut.mechanics.constriction import closure_profile, strangulation_ranges
+from parallel_gut.pathology.hernia_ring import closure_profile, strangulation_ranges
 from parallel_gut.recorder import PENETRATION_TOLERANCE_H, probe_points_at_s
 
 # the muscle of the first pre-strangulation zone (s = 4.5 - 6 cm) and its surroundings
@@ -41,12 +41,18 @@ def _lumen_points(sim):
     return {k: _gather(np.concatenate(v)) for k, v in out.items()}
 
 
+def _close_ring(sim) -> None:
+    """The hernia's preparation at the start of the coupled window: the ring closes."""
+    hernia, = (p for p in sim.pathologies if p.name == "hernia_ring")
+    hernia.prepare(sim.mechanics, 0.0, first=True)
+
+
 def _closed(scene: str):
     """The scene's mechanics with the ring closed, the state at closure and paper_1's
     displacement then."""
     cfg = config.load(scene, MECHANICS_ONLY)
     sim = simulation.build(cfg)
-    sim.mechanics.forms.ring.close(sim.mechanics)
+    _close_ring(sim)
     return sim
 
 
@@ -122,7 +128,7 @@ def test_hernia_one_and_two_ranks_agree():
     for name, comm in (("serial", MPI.COMM_SELF), ("parallel", MPI.COMM_WORLD)):
         cfg = config.load("hernia-severe", MECHANICS_ONLY)
         sim = simulation.build(cfg, comm)
-        sim.mechanics.forms.ring.close(sim.mechanics)
+        _close_ring(sim)
         sim.mechanics.set_prescribed_activation(1.0)
         sim.mechanics.solve()
         stats = sim.contact.stats()["pairs"]["lumen"]

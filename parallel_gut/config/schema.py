@@ -320,7 +320,7 @@ class IncrementConfig:
 @dataclass
 class ConstrictionConfig:
     """The hernia ring around the strangulation zone and the abdomen's load on the herniated
-    loop (paper Sec. 4.4; mechanics/constriction.py, docs/model.md "Strangulating hernia")."""
+    loop (paper Sec. 4.4; pathology/hernia_ring.py, docs/model.md "Strangulating hernia")."""
     enabled: bool = _f(False, "close the lumen of the strangulation zone with a ring of two "
                        "jaws pinching the outer wall along the in-plane normal (theta = pi/2)")
     half_width_cm: float = _f(0.28, "half the opening between the jaws where they are fully "

@@ -269,7 +269,7 @@ class SelfContact:
 class ContactPairs:
     """Several contact pairs on one displacement space as one
     :class:`~parallel_gut.contact.protocol.ContactModel` (e.g. the facing walls and the closed
-    lumen of a hernia, mechanics/constriction.py).
+    lumen of a hernia, pathology/hernia_ring.py).
 
     ``pairs``: {name: SelfContact}, the first the primary pair, whose ``cfg`` the contact
     loop reads (when to search, pairing rounds, Uzawa). The residual is the sum of the

@@ -12,7 +12,9 @@
   linear_elasticity    the small-strain elastic contact problem (Hertz benchmark)
 
 The names below are imported on first use, so that importing a leaf module (e.g.
-``parallel_gut.mechanics.kinematics``) does not load the rest.
+``parallel_gut.mechanics.kinematics``) does not load the rest. ``MechanicsDivergence`` is
+:mod:`parallel_gut.failures`' (problem raises it). What a scene imposes on the wall from
+outside (the hernia ring, the adhesion's tie) is not here: :mod:`parallel_gut.pathology`.
 """
 from __future__ import annotations
 

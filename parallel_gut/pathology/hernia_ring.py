@@ -1,6 +1,8 @@
 r"""The strangulating hernia (paper Sec. 4.4): the hernia ring that closes the lumen of the
 strangulation zone, the inner-wall contact pair that makes the closed lumen a contact, and
-the abdomen's load on the herniated loop.
+the abdomen's load on the herniated loop -- an imposed pathology
+(:class:`StrangulatingHernia`, the :class:`~parallel_gut.pathology.protocol.Pathology` of a
+scene with ``mechanics.constriction.enabled``).
 
 The ring
 --------
@@ -32,7 +34,9 @@ The lumen wall of the strangulation zone is retagged after meshing into two faci
 the facing walls, contact/self_contact.py), with a stiffer penalty (``lumen_penalty_scale``)
 so that the ring's pressure stays within the penetration tolerance, and a reference exclusion
 (``lumen_reference_exclusion_cm``) that keeps the points near the two folds, where the halves
-meet, from pairing with their own neighbours.
+meet, from pairing with their own neighbours. With the walls' pair it makes a
+:class:`~parallel_gut.contact.self_contact.ContactPairs` whose loop takes at most
+``pairing_rounds`` search + solve rounds per load step.
 
 The abdomen (severe case)
 -------------------------
@@ -50,11 +54,12 @@ from dolfinx import mesh as dmesh
 
 from parallel_gut import compat
 from parallel_gut.config.schema import ConfigError, ConstrictionConfig
-from parallel_gut.failures import NumericalFailure
+from parallel_gut.failures import MechanicsDivergence, NumericalFailure
 from parallel_gut.mechanics import boundary_conditions as bc
 from parallel_gut.mesh.centreline import E1
 from parallel_gut.mesh.tags import (CONTACT_1, CONTACT_2, LUMEN, LUMEN_HALF_1, LUMEN_HALF_2,
                                     OUTER, ZONE_ID)
+from parallel_gut.pathology.protocol import Pathology
 
 OUTER_WALL = (OUTER, CONTACT_1, CONTACT_2)
 
@@ -203,27 +208,22 @@ class HerniaRing:
         step = 1.0 / self.cfg.closing_steps
         report = {"steps": 0, "cutbacks": 0, "newton_its": 0}
         # the step's own cut-backs halve the activation increment, which does not move here
-        increments = mechanics.cfg.increments
-        mechanics.cfg.increments = dataclasses.replace(increments, max_cutbacks=0)
-        try:
-            self._ramp(mechanics, step, report)
-            # once more at full closure: the last step's capped pairing rounds may end on an
-            # inconsistent pairing of the newly closed lumen (one extra set of rounds fixes it)
-            report["newton_its"] += mechanics.solve().newton_its
-        finally:
-            mechanics.cfg.increments = increments
+        no_cutbacks = dataclasses.replace(mechanics.cfg.increments, max_cutbacks=0)
+        self._ramp(mechanics, step, report, no_cutbacks)
+        # once more at full closure: the last step's capped pairing rounds may end on an
+        # inconsistent pairing of the newly closed lumen (one extra set of rounds fixes it)
+        report["newton_its"] += mechanics.solve(increments=no_cutbacks).newton_its
         self.closing_report = report
         return report
 
-    def _ramp(self, mechanics, step: float, report: dict) -> None:
-        from parallel_gut.mechanics.problem import MechanicsDivergence
+    def _ramp(self, mechanics, step: float, report: dict, increments) -> None:
         done, halvings = 0.0, 0
         while done < 1.0 - 1e-12:
             trial = min(1.0, done + step)
             saved = mechanics.state.x.array.copy()
             self.fraction.value = trial
             try:
-                solved = mechanics.solve()
+                solved = mechanics.solve(increments=increments)
             except MechanicsDivergence as failure:
                 mechanics.state.x.array[:] = saved
                 report["cutbacks"] += 1
@@ -238,3 +238,51 @@ class HerniaRing:
             report["newton_its"] += solved.newton_its
             done, halvings = trial, 0
             step = min(2.0 * step, 1.0 / self.cfg.closing_steps)
+
+
+# --------------------------------------------------------------------------------------------
+# The pathology
+def from_config(cfg) -> "StrangulatingHernia | None":
+    """The hernia of a scene with mechanics and ``mechanics.constriction.enabled``."""
+    if "mechanics" in cfg.scene.physics and cfg.mechanics.constriction.enabled:
+        return StrangulatingHernia(cfg.mechanics.constriction, cfg.contact)
+    return None
+
+
+class StrangulatingHernia(Pathology):
+    """The hernia as an imposed pathology: the lumen halves (retag), the closed lumen's
+    contact pair and its loop's pairing rounds, the ring's residual terms (its jaws and the
+    abdomen's springs, one term), the ring's closing before the coupled window. ``ring``:
+    the :class:`HerniaRing`, once the residual terms are built."""
+
+    name = "hernia_ring"
+
+    def __init__(self, cfg: ConstrictionConfig, contact_cfg):
+        self.cfg, self.contact_cfg = cfg, contact_cfg
+        self.ring: HerniaRing | None = None
+
+    def retag(self, domain):
+        return with_lumen_halves(domain)
+
+    def contact_pairs(self, walls, domain, spaces, stiffness_kPa: float, timer) -> dict:
+        if not self.cfg.lumen_contact:
+            return {}
+        return {"lumen": lumen_contact(domain, spaces, self.contact_cfg, self.cfg,
+                                       stiffness_kPa, timer)}
+
+    def contact_settings(self, cfg):
+        if not self.cfg.lumen_contact:
+            return cfg
+        return dataclasses.replace(cfg, max_pairing_iterations=self.cfg.pairing_rounds)
+
+    def residual_terms(self, domain, F, u, v, ds) -> list:
+        self.ring = HerniaRing(domain, self.cfg)
+        return [self.ring.residual(F, u, v, ds)]
+
+    def prepare(self, mechanics, t: float, first: bool) -> None:
+        """The ring closes from the current state (``first``), or is closed already (a
+        restart inside the window)."""
+        if first:
+            self.ring.close(mechanics)
+        else:
+            self.ring.set_closed()
