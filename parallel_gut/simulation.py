@@ -116,7 +116,8 @@ def _prefixed(arrays, prefix: str):
 
 
 def build(cfg: Config, comm=MPI.COMM_WORLD, timer: Timer | None = None) -> Simulation:
-    """Mesh, models, coupling and recorder of the scene ``cfg`` (collective)."""
+    """Mesh, models, coupling, recorder and imposed pathologies of the scene ``cfg``
+    (collective)."""
     timer = timer or Timer(comm)
     physics = set(cfg.scene.physics)
     pathologies = pathology.configured(cfg)
@@ -283,7 +284,7 @@ def _run_in(sim: Simulation, output: RunOutput, window: dict) -> dict:
                 window["warmup"] = {"reused": False, "continued_from_s": t_start}
         window["t_start"] = t_start = origin
         sim.integrator.activation.reset()  # activation times of the coupled window only
-    if sim.mechanics is not None and sim.pathologies:   # e.g. a ring closing before the window
+    if sim.mechanics is not None and sim.pathologies:   # e.g. a load imposed before it
         with timer.phase("mechanics"):
             for p in sim.pathologies:
                 p.prepare(sim.mechanics, t_start, first=t_start <= origin + 1e-12)

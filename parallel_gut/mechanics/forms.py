@@ -95,8 +95,8 @@ def adhesion_residual(eta_adhesion: float, indicator, F, u, v, ds, on_lumen: boo
 
 
 def lumen_pressure_residual(pressure, F, v, ds, mesh):
-    """Follower pressure p_0 on the deformed lumen (p_0 > 0 inflates; the lumen halves of a
-    hernia's strangulation zone included)."""
+    """Follower pressure p_0 on the deformed lumen (p_0 > 0 inflates), on every lumen tag
+    (mesh/tags.py LUMEN_TAGS: lumen facets retagged after meshing included)."""
     return bc.follower_pressure_residual(pressure, F, v, ds(LUMEN_TAGS), mesh)
 
 

@@ -23,7 +23,8 @@ A flattened tube, not a round ring: an incompressible annulus cannot be squeezed
 closed disc (its inner circumference would shrink to a point); real bowel closes as a slit,
 the two halves of the lumen wall pressed together. The ring closes (f: 0 -> 1 in
 ``closing_steps`` steps, each cut back on divergence) at the start of the coupled window,
-before the muscle contracts (:meth:`HerniaRing.close`); below w_min = wall thickness the
+before the muscle contracts (:meth:`HerniaRing.close`, the pathology's ``prepare``; a run
+restarted inside the window starts with the ring closed); below w_min = wall thickness the
 halves press on each other.
 
 The closed lumen
