@@ -11,10 +11,14 @@
 # output directory for its stretch of time. At most MAX_REQUEUES continuations: the count
 # is kept in the file OUT.requeues (a requeue for another reason, e.g. a node failure,
 # repeats the current stretch from the same checkpoint).
-# Environment: VENV (default .venv), OUT (default results/JOBNAME-JOBID), MAX_REQUEUES
-# (default 5).
+# Environment: SETUP (shell commands run first, in every stretch: the site's environment,
+# e.g. "module load openmpi; source ~/venvs/pg/bin/activate", or ". ./site-env.sh"), PY (the
+# python; default VENV/bin/python, VENV default .venv), OUT (default
+# results/JOBNAME-JOBID), MAX_REQUEUES (default 5). Each rank runs one thread
+# (OMP_NUM_THREADS=1, --cpus-per-task=1).
 #SBATCH --job-name=parallel_gut
 #SBATCH --ntasks=8
+#SBATCH --cpus-per-task=1
 #SBATCH --time=02:00:00
 #SBATCH --output=slurm-%x-%j.out
 #SBATCH --open-mode=append
@@ -22,12 +26,17 @@
 #SBATCH --signal=USR1@300
 set -euo pipefail
 cd "${SLURM_SUBMIT_DIR:-.}"
+set +u; eval "${SETUP:-}"; set -u   # the site's environment
 VENV=${VENV:-.venv}
+PY=${PY:-$VENV/bin/python}
 OUT=${OUT:-results/${SLURM_JOB_NAME:-run}-${SLURM_JOB_ID:-local}}
 MAX_REQUEUES=${MAX_REQUEUES:-5}
 EX_TEMPFAIL=75   # the run was interrupted and wrote a checkpoint (parallel_gut/failures.py)
 # Keep the JIT cache per user on shared file systems.
 export XDG_CACHE_HOME=${XDG_CACHE_HOME:-$HOME/.cache}
+# One thread per rank (BLAS, OpenMP, PT-Scotch's partitioner): the ranks fill the cores.
+export OMP_NUM_THREADS=1 SCOTCH_PTHREAD_NUMBER=1
+export SRUN_CPUS_PER_TASK=${SLURM_CPUS_PER_TASK:-1}   # srun does not inherit it (22.05+)
 
 # Which stretch of the run this is: 0 the first, n the n-th continuation.
 mkdir -p "$(dirname "$OUT")"
@@ -41,10 +50,12 @@ else
   restart=(--restart "$prev/checkpoint")
 fi
 
+# The run's own options go before a bare '--' of the arguments (after it, all is PETSc's).
+ours=(); while [ $# -gt 0 ] && [ "$1" != -- ]; do ours+=("$1"); shift; done
 # Mesh generation happens once, on rank 0; the mesh is then cached in meshes/.
 status=0
-srun "$VENV/bin/python" -m parallel_gut run "$@" ${restart[@]+"${restart[@]}"} --out "$dir" \
-  || status=$?
+srun "$PY" -m parallel_gut run ${ours[@]+"${ours[@]}"} ${restart[@]+"${restart[@]}"} \
+  --out "$dir" "$@" || status=$?
 
 if [ "$status" -eq "$EX_TEMPFAIL" ]; then
   if [ "$n" -ge "$MAX_REQUEUES" ]; then

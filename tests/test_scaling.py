@@ -24,6 +24,7 @@ import re
 import stat
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -86,7 +87,7 @@ def strong_study(tmp_path_factory):
     env, state = _slurm(folder)
     _submit("strong-scaling.sbatch", env, ["mesentery", *SETS], RANKS="1 2",
             OUT=str(folder / "study"))
-    _jobs_ok(state, 3)                                   # 2 runs + collect
+    _jobs_ok(state, 4)                                   # prepare, 2 runs, collect
     return folder
 
 
@@ -155,8 +156,8 @@ state = Path({state!r}); state.mkdir(exist_ok=True)
 opts, args = {{}}, sys.argv[1:]
 while args and args[0].startswith("-"):
     a = args.pop(0)
-    if a == "--parsable":
-        opts["parsable"] = True
+    if a in ("--parsable", "--exclusive"):
+        opts[a[2:]] = True
     elif a.startswith("--") and "=" in a:
         k, v = a[2:].split("=", 1); opts[k] = v
     elif a in ("-n", "--ntasks"):
@@ -170,16 +171,20 @@ for line in Path(script).read_text().splitlines():   # #SBATCH defaults
         opts[m.group(1)] = m.group(2)
 job = len(list(state.glob("job-*"))) + 1
 (state / f"job-{{job}}").write_text(" ".join(sys.argv[1:]))
-for dep in opts.get("dependency", "").replace("afterok:", "").split(":"):
-    if dep and (state / f"status-{{dep}}").read_text() != "0":
-        print(job if opts.get("parsable") else f"Submitted batch job {{job}}")
-        (state / f"status-{{job}}").write_text("dependency")
-        sys.exit(0)
+kind, _, deps = opts.get("dependency", "afterany:").partition(":")
+assert kind in ("afterok", "afterany"), kind
+if kind == "afterok" and any((state / f"status-{{d}}").read_text() != "0"
+                             for d in deps.split(":") if d):
+    assert opts.get("kill-on-invalid-dep") == "yes", "a job left pending forever"
+    print(job if opts.get("parsable") else f"Submitted batch job {{job}}")
+    (state / f"status-{{job}}").write_text("cancelled")
+    sys.exit(0)
 env = dict(os.environ)
 export = opts.get("export", "ALL").split(",")
 assert export[0] == "ALL", export
 env.update(kv.split("=", 1) for kv in export[1:])
 env.update(SLURM_JOB_ID=str(job), SLURM_NTASKS=opts.get("ntasks", "1"),
+           SLURM_CPUS_PER_TASK=opts.get("cpus-per-task", "1"),
            SLURM_SUBMIT_DIR=os.getcwd(), SLURM_JOB_NAME=opts.get("job-name", "job"))
 tasks = [None]
 if "array" in opts:
@@ -309,7 +314,7 @@ def test_sweep_template_one_task_per_line_and_one_report(tmp_path, slurm):
     out = tmp_path / "sweep"
     _submit("sweep.sbatch", env, ["mesentery", *SETS], PARAMS=str(params), OUT=str(out),
             NTASKS="1")
-    _jobs_ok(state, 2)                                   # the array (2 tasks) + the report
+    _jobs_ok(state, 3)                          # prepare, the array (2 tasks), the report
     s0, s1 = _summary(out / "task-0"), _summary(out / "task-1")
     assert s0["config"]["contact"]["penalty_scale"] == 1
     assert s1["config"]["contact"]["penalty_scale"] == 4
@@ -320,6 +325,30 @@ def test_sweep_template_one_task_per_line_and_one_report(tmp_path, slurm):
     page = (out / "report.md").read_text()
     rows = [ln for ln in page.splitlines() if ln.startswith(f"| {out}/task-")]
     assert len(rows) == 2
+
+
+def test_a_failed_prepare_cancels_the_runs_and_collect_lists_the_missing(tmp_path, slurm):
+    """The prepare job fails (a configuration error): the runs are cancelled, not left
+    pending; the collect job runs anyway (afterany), names every run missing -- also one
+    whose summary.json is older than the study -- and fails."""
+    _serial_session()
+    env, state = slurm
+    out = tmp_path / "study"
+    (out / "n1").mkdir(parents=True)
+    (out / "n1" / "summary.json").write_text("{}")          # an earlier study's run
+    os.utime(out / "n1" / "summary.json", (time.time() - 60, time.time() - 60))
+    proc = _submit("strong-scaling.sbatch", env, ["ep-cable", "--set", "time.end_time_s=-1"],
+                   RANKS="1 2", OUT=str(out))
+    statuses = [(state / f"status-{k}").read_text() for k in range(1, 5)]
+    assert statuses[0] not in ("0", "cancelled")                 # the prepare job failed
+    assert statuses[1:] == ["cancelled", "cancelled", "1"]
+    collect = (state / "out-4-None.txt").read_text().splitlines()
+    assert [ln.split()[2] for ln in collect if ln.startswith("strong-scaling: run")] == [
+        "n1", "n2"], collect
+    assert any(ln.startswith("strong-scaling: the prepare job 1 did not finish")
+               for ln in collect), collect
+    assert not (out / "strong-scaling.json").exists()
+    assert "prepare 1, runs 2 3 (ranks 1 2), collect 4" in proc.stdout
 
 
 def test_sweep_without_a_parameter_file_fails_clearly(tmp_path, slurm):

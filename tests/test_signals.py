@@ -209,7 +209,7 @@ def _stand_ins(tmp_path, srun_body: str) -> dict:
     env = _env()
     env.update(PATH=f"{bin_dir}:{env['PATH']}", SLURM_JOB_ID="4242", SLURM_JOB_NAME="pg",
                SLURM_SUBMIT_DIR=str(tmp_path))
-    for key in ("OUT", "VENV", "MAX_REQUEUES"):
+    for key in ("OUT", "VENV", "PY", "SETUP", "MAX_REQUEUES"):
         env.pop(key, None)
     return env
 
@@ -239,27 +239,35 @@ def test_sbatch_template_signals_the_tasks():
 
 
 def test_sbatch_template_requeues_with_restart_up_to_the_cap(tmp_path):
-    """srun stand-in: logs its arguments, writes OUT/checkpoint and exits 75 (always)."""
+    """srun stand-in: logs its arguments and the threads it is given, writes OUT/checkpoint
+    and exits 75 (always). SETUP runs in every stretch; the run's options go before a bare
+    '--' (what follows it is PETSc's)."""
     srun = f"""#!/bin/bash
 echo "$*" >> {tmp_path}/srun.log
+echo "$OMP_NUM_THREADS $SCOTCH_PTHREAD_NUMBER $SRUN_CPUS_PER_TASK" >> {tmp_path}/threads.log
 while [ $# -gt 0 ]; do [ "$1" = --out ] && out=$2; shift; done
 mkdir -p "$out/checkpoint" && echo '{{}}' > "$out/checkpoint/meta.json"
 exit 75
 """
     env = _stand_ins(tmp_path, srun)
-    env["MAX_REQUEUES"] = "2"
-    results = _job_until_done(env, tmp_path, ["ep-tube", "--set", "time.end_time_s=9"])
+    env.update(MAX_REQUEUES="2", OMP_NUM_THREADS="8", SLURM_CPUS_PER_TASK="1",
+               SETUP=f"echo setup >> {tmp_path}/setup.log")
+    results = _job_until_done(env, tmp_path, ["ep-tube", "--set", "time.end_time_s=9", "--",
+                                              "-ep_ts_type", "bdf"])
     calls = (tmp_path / "srun.log").read_text().splitlines()
     out = "results/pg-4242"
     assert calls == [
-        f".venv/bin/python -m parallel_gut run ep-tube --set time.end_time_s=9 --out {out}",
+        f".venv/bin/python -m parallel_gut run ep-tube --set time.end_time_s=9 --out {out} "
+        "-- -ep_ts_type bdf",
         f".venv/bin/python -m parallel_gut run ep-tube --set time.end_time_s=9 "
-        f"--restart {out}/checkpoint --out {out}.cont1",
+        f"--restart {out}/checkpoint --out {out}.cont1 -- -ep_ts_type bdf",
         f".venv/bin/python -m parallel_gut run ep-tube --set time.end_time_s=9 "
-        f"--restart {out}.cont1/checkpoint --out {out}.cont2"]
+        f"--restart {out}.cont1/checkpoint --out {out}.cont2 -- -ep_ts_type bdf"]
     assert (tmp_path / "scontrol.log").read_text().splitlines() == ["requeue 4242"] * 2
     assert [r.returncode for r in results] == [0, 0, EXIT_INTERRUPTED]
     assert "--restart results/pg-4242.cont2/checkpoint" in results[-1].stderr
+    assert (tmp_path / "setup.log").read_text().splitlines() == ["setup"] * 3
+    assert (tmp_path / "threads.log").read_text().splitlines() == ["1 1 1"] * 3
 
 
 def test_sbatch_template_continues_a_real_run_after_the_signal(tmp_path):
