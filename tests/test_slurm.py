@@ -154,8 +154,14 @@ def studies(cluster):
 
     scene_out = base / "scene" / "run"
     scene_out.parent.mkdir()
+    # The first stretch runs through tests/fault_launcher.py, which slows every checkpoint
+    # write (PACE_S at each stage) so that the time limit's signal lands inside it.
+    paced = base / "paced-python"
+    paced.write_text(f'#!/bin/sh\n[ "$1" = -m ] && shift 2\nexec {sys.executable} '
+                     f'{ROOT / "tests" / "fault_launcher.py"} --delay {PACE_S} -- "$@"\n')
+    paced.chmod(0o755)
     setup = (f'echo "stretch ${{SLURM_RESTART_COUNT:-0}}" >> "$OUT.setup"; '
-             f'[ -e "$OUT.requeues" ] || export PARALLEL_GUT_TEST_CHECKPOINT_DELAY_S={PACE_S}')
+             f'[ -e "$OUT.requeues" ] || export PY={paced}')
     scene_job = submit(["sbatch", "--parsable", "--ntasks=2", "--time=3", "--signal=USR1@60",
                         output, "jobs/run-scene.sbatch", *SCENE_ARGS],
                        OUT=str(scene_out), SETUP=setup).strip()
