@@ -202,6 +202,22 @@ def richardson(values: list[float], ratio: float) -> dict:
             "finest_rel_error": _rel(q3, extrapolated), "extrapolated": float(extrapolated)}
 
 
+def _levels(meshes, middle, every: int, with_time_and_penalty: bool) -> list[tuple]:
+    """The runs of the ladder as (mesh size [cm], EP dt [s], mechanics_every, penalty length
+    [cm]): the mesh levels at ``every``; for ``every`` < 10 (and > 1) the middle mesh at half
+    that interval and at the default 10; for the full ladder at the default interval
+    (``with_time_and_penalty``) the time levels and the penalty level at the middle mesh
+    and the coarse default as shipped."""
+    L = PENALTY_LENGTH_CM
+    levels = [(h, 0.1, every, L) for h in meshes]
+    if every != 10 and every > 1:   # the time levels of the peaks: half, and the default 10
+        levels += [(middle, 0.1, every // 2, L), (middle, 0.1, 10, L)]
+    if with_time_and_penalty and every == 10:
+        levels += [(middle, t["dt_s"], t["mechanics_every"], L) for t in TIME_LEVELS]
+        levels += [(middle, 0.1, 10, PENALTY_LEVEL_CM), COARSE_AS_SHIPPED]
+    return levels
+
+
 def run(out_dir, comm, quick: bool = False, facing_edge: bool = False,
         mechanics_every: int = 10, meshes=MESHES, contact_sizes=None) -> dict:
     """``facing_edge``: the mesh levels only, on meshes with a line of vertices where the
@@ -223,14 +239,9 @@ def run(out_dir, comm, quick: bool = False, facing_edge: bool = False,
         extra, suffix = (*extra, "geometry.tube.facing_edge=true"), suffix + "-edge"
     meshes = (0.5, 0.4) if quick else tuple(meshes)
     L, every = PENALTY_LENGTH_CM, mechanics_every
-    levels = [(h, 0.1, every, L) for h in meshes]
     # the time and penalty levels at the medium preset's mesh
     middle = MEDIUM_CM if MEDIUM_CM in meshes else meshes[len(meshes) // 2]
-    if every != 10 and every > 1:   # the time levels of the peaks: half, and the default 10
-        levels += [(middle, 0.1, every // 2, L), (middle, 0.1, 10, L)]
-    if not (quick or facing_edge or every != 10):
-        levels += [(middle, t["dt_s"], t["mechanics_every"], L) for t in TIME_LEVELS]
-        levels += [(middle, 0.1, 10, PENALTY_LEVEL_CM), COARSE_AS_SHIPPED]
+    levels = _levels(meshes, middle, every, with_time_and_penalty=not (quick or facing_edge))
     q = {}
     for level in levels:
         q[level] = v = quantities(_run(*level, comm, extra, suffix))

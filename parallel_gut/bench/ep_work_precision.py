@@ -64,6 +64,27 @@ def cost_at(target, errors, walls):
     return float(np.exp(np.interp(np.log(target), np.log(e), np.log(w))))
 
 
+def _plot(runs, meshes, length_cm):
+    """The figure: activation-time and u_s(T) errors against wall time, one curve per scheme
+    and mesh (``meshes``: cells along the cable of ``length_cm``); refused steps left out."""
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    for ax, key, name in ((axes[0], "activation_rel_error", "activation time"),
+                          (axes[1], "l2_rel_error", "u_s(T) L2")):
+        for i, (label, *_) in enumerate(SCHEMES):
+            for n_along, style in zip(meshes, ("o-", "s--")):
+                h = length_cm / n_along
+                rows = [r for r in runs if r["label"] == label and r["h"] == h
+                        and "failed" not in r]
+                ax.loglog([r["wall_s"] for r in rows], [r[key] for r in rows], style,
+                          color=f"C{i}", label=f"{label}, h={h:g}")
+        ax.axhline(TARGET, color="k", lw=0.5)
+        ax.set(xlabel="wall time [s]", ylabel=f"relative error ({name})")
+    axes[0].legend(fontsize=7)
+    fig.suptitle("EP work-precision, ep-cable to T = 12 s")
+    return fig
+
+
 def run(out_dir, comm, quick: bool = False) -> dict:
     out = prepare(out_dir, comm)
     meshes = [50, 100] if quick else [100, 200]
@@ -126,21 +147,7 @@ def run(out_dir, comm, quick: bool = False) -> dict:
         print(f"cost at {TARGET:.0%} activation error [s]:", costs)
         print("cost relative to fixed-step backward Euler:", ratio)
         print(f"default scheme: {default_label}")
-    plt = pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    for ax, key, name in ((axes[0], "activation_rel_error", "activation time"),
-                          (axes[1], "l2_rel_error", "u_s(T) L2")):
-        for i, (label, *_) in enumerate(SCHEMES):
-            for n_along, style in zip(meshes, ("o-", "s--")):
-                h = cfg.geometry.slab.length_cm / n_along
-                rows = [r for r in runs if r["label"] == label and r["h"] == h
-                        and "failed" not in r]
-                ax.loglog([r["wall_s"] for r in rows], [r[key] for r in rows], style,
-                          color=f"C{i}", label=f"{label}, h={h:g}")
-        ax.axhline(TARGET, color="k", lw=0.5)
-        ax.set(xlabel="wall time [s]", ylabel=f"relative error ({name})")
-    axes[0].legend(fontsize=7)
-    fig.suptitle("EP work-precision, ep-cable to T = 12 s")
+    fig = _plot(runs, meshes, cfg.geometry.slab.length_cm)
     return save(out, "ep-work-precision", {
         "problem": "ep-cable to T=12 s; reference strang dt=0.0025 on the same mesh",
         "target_activation_rel_error": TARGET, "default_scheme": default_label,
