@@ -1,33 +1,103 @@
-"""Shared test helpers. Run serially with `pytest --with-mpi` and on 2 ranks with
-`mpirun -n 2 python -m pytest --with-mpi -m mpi`."""
+"""Shared test helpers, fixtures and the test tiers.
+
+Tiers (markers declared in pyproject.toml, ``[tool.pytest.ini_options]``):
+
+* the serial pass, ``pytest --with-mpi tests``: every test on one rank;
+* the 2-rank pass, ``mpirun -n 2 python -m pytest --with-mpi -m mpi tests``: the tests marked
+  ``mpi`` again, on every rank of the session (they are collective over COMM_WORLD);
+  ``mpi(min_size=2)`` ones run only there;
+* ``serial``: tests that start processes of their own (a CLI run under ``mpirun``, a job
+  template, a script) and so must run once, from a one-rank session: skipped, with the
+  reason, in an MPI session of more than one rank (:func:`pytest_runtest_setup`);
+* ``slow``: the long ones, left out of ``make test-quick`` (``-m "not slow"``).
+
+A per-test timeout (pytest-timeout) is set in pyproject.toml; the known long tests carry a
+longer ``@pytest.mark.timeout``. A shared temporary folder under MPI is pytest-mpi's
+``mpi_tmp_path`` (rank 0's ``tmp_path``, broadcast).
+
+Helpers for the tests that run the program in a subprocess: :func:`child_env`,
+:func:`under_mpirun`, :func:`run_cli` (and the ``cli`` fixture: run_cli in ``tmp_path``),
+and for reading a run's output folder: :func:`read_probes`, :func:`read_summary`.
+"""
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 
+#: prefixes of the variables a test's own MPI session sets: passed on, they would make a child
+#: ``mpirun`` (or a child singleton) think it is part of the test's job
+MPI_SESSION_PREFIXES = ("OMPI_COMM_WORLD", "PMIX_", "OMPI_MCA_orte", "PMI_")
+#: one SCOTCH thread: the mesh partition, and so the round-off of a multi-rank run, is then
+#: the same from run to run (tests that compare two runs' numbers to 1e-10 need it)
+SAME_PARTITION = {"SCOTCH_PTHREAD_NUMBER": "1"}
 
-def run_cli(args, cwd, ranks: int = 1, timeout: int = 600):
-    """Run `python -m parallel_gut ARGS` (under mpirun for ranks > 1) in a subprocess."""
+
+def pytest_collection_modifyitems(config, items):
+    """A ``serial`` test starts processes of its own: inside an MPI session of more than one
+    rank it would do so once per rank, so it is skipped there (it runs in the serial pass)."""
+    from mpi4py import MPI
+    if MPI.COMM_WORLD.size == 1:
+        return
+    skip = pytest.mark.skip(reason="serial: starts its own processes (mpirun, a CLI run, a "
+                                   "job script); runs in the serial pass")
+    for item in items:
+        if item.get_closest_marker("serial") is not None:
+            item.add_marker(skip)
+
+
+def child_env(*, drop: tuple[str, ...] = (), **extra) -> dict:
+    """The environment of a child process of a test: this one's, with root allowed to run
+    ``mpirun``, this checkout's package first on PYTHONPATH and ``extra`` set, without the
+    variables of the test's own MPI session (nor any starting with a prefix in ``drop``)."""
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               PYTHONPATH=str(ROOT))
-    # Don't let a test's own MPI environment leak into a child mpirun.
+               PYTHONPATH=str(ROOT), **extra)
     for key in list(env):
-        if key.startswith(("OMPI_COMM_WORLD", "PMIX_", "OMPI_MCA_orte", "PMI_")):
+        if key.startswith(MPI_SESSION_PREFIXES + tuple(drop)):
             env.pop(key)
-    cmd = [sys.executable, "-m", "parallel_gut", *args]
-    if ranks > 1:
-        cmd = ["mpirun", "-n", str(ranks), *cmd]
-    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+    return env
+
+
+def under_mpirun(cmd: list[str], ranks: int) -> list[str]:
+    """``cmd`` as is for one rank, else under ``mpirun -n RANKS`` (oversubscribed beyond 2:
+    the machines this runs on may have 2 cores)."""
+    if ranks == 1:
+        return cmd
+    return ["mpirun", "-n", str(ranks), *(["--oversubscribe"] if ranks > 2 else []), *cmd]
+
+
+def cli_command(args, ranks: int = 1) -> list[str]:
+    """``python -m parallel_gut ARGS`` on ``ranks`` ranks."""
+    return under_mpirun([sys.executable, "-m", "parallel_gut", *args], ranks)
+
+
+def run_cli(args, cwd, ranks: int = 1, timeout: int = 600, **env):
+    """Run ``python -m parallel_gut ARGS`` (under mpirun for ranks > 1) in a subprocess in
+    ``cwd``, with :func:`child_env` (``env``: extra variables); output captured as text."""
+    return subprocess.run(cli_command(list(args), ranks), cwd=cwd, env=child_env(**env),
+                          capture_output=True, text=True, timeout=timeout)
 
 
 @pytest.fixture
 def cli(tmp_path):
-    def _run(*args, ranks=1, timeout=600):
+    """:func:`run_cli` in the test's ``tmp_path``: ``cli(*args, ranks=1, timeout=600)``."""
+    def run_in_tmp_path(*args, ranks=1, timeout=600):
         return run_cli(list(args), tmp_path, ranks=ranks, timeout=timeout)
-    return _run
+    return run_in_tmp_path
+
+
+def read_probes(folder) -> np.ndarray:
+    """A run's probes.csv as rows (t, values...), at least 2-D, the header left out."""
+    return np.loadtxt(Path(folder, "probes.csv"), delimiter=",", skiprows=1, ndmin=2)
+
+
+def read_summary(folder) -> dict:
+    """A run's summary.json."""
+    return json.loads(Path(folder, "summary.json").read_text())

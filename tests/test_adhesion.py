@@ -94,7 +94,7 @@ def _facing_motion(summary, rows_u):
     return float(np.linalg.norm(now)), float(np.linalg.norm(rest)), float(np.linalg.norm(sliding))
 
 
-def _run_contracting_limb(tmp_path, name, adhesion: bool):
+def _run_contracting_limb(shared_tmp, name, adhesion: bool):
     """The adhesion scene's tube, mechanics and contact only, limb A contracting in y = 2-6
     (a prescribed activation): with or without the adhesion band."""
     cfg = config.load("adhesion", ["warmup.duration_s=0", "time.end_time_s=1.0",
@@ -106,7 +106,7 @@ def _run_contracting_limb(tmp_path, name, adhesion: bool):
     if not adhesion:
         cfg.geometry.zones = []
         cfg.contact.tie_zone = ""
-    out = MPI.COMM_WORLD.bcast(str(tmp_path / name), root=0)
+    out = str(shared_tmp / name)
     summary = simulation.run_scene(cfg, out, MPI.COMM_WORLD)
     rows = None
     if MPI.COMM_WORLD.rank == 0:
@@ -147,15 +147,15 @@ def test_adhesion_tie_one_and_two_ranks_agree():
 
 
 @pytest.mark.mpi
-def test_adhesion_band_stays_in_contact_while_healthy_walls_separate(tmp_path):
+def test_adhesion_band_stays_in_contact_while_healthy_walls_separate(mpi_tmp_path):
     """Limb A contracts in y = 2-6 cm. Without adhesion its facing wall pulls away from limb
     B (the rest gap 0.03 cm opens and never closes below d_tol) and slides along it; with the
     adhesion band in y = 3-5 the facing walls are pressed together at every coupled output,
     and the distance between the facing mid-wall points changes, and they slide, by at most
     20 % of the healthy amounts (a tie along the closest point's normal alone let them slide
     by about half)."""
-    healthy, (d_h, d0, slide_h) = _run_contracting_limb(tmp_path, "healthy", adhesion=False)
-    adhered, (d_a, _, slide_a) = _run_contracting_limb(tmp_path, "adhesion", adhesion=True)
+    healthy, (d_h, d0, slide_h) = _run_contracting_limb(mpi_tmp_path, "healthy", adhesion=False)
+    adhered, (d_a, _, slide_a) = _run_contracting_limb(mpi_tmp_path, "adhesion", adhesion=True)
     zh, za = healthy["results"]["zones"], adhered["results"]["zones"]
     assert set(zh) == {"healthy"} and set(za) == {"healthy", "adhesion"}
     assert zh["healthy"]["contact_fraction"] == 0.0

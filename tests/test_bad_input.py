@@ -40,10 +40,6 @@ HOSTILE = ["nan", "inf", "-inf", "-1", "-1e9", "1e12", "1e300", "922337203685477
            "123456789012345678901234567890", "'abc'", "true", "[]", "''", "{}", "[1, 'x']"]
 
 
-NESTED = pytest.mark.skipif(os.environ.get("OMPI_COMM_WORLD_SIZE") is not None,
-                            reason="starts mpirun itself (runs in the serial pass)")
-
-
 def _keys(node, prefix=""):
     """Every table and value of a configuration dictionary, as dotted keys."""
     for name, value in node.items():
@@ -109,8 +105,7 @@ def test_hostile_value_on_a_random_key(key, value):
     _hostile_run(key, value, ranks=1)
 
 
-@pytest.mark.mpi
-@NESTED
+@pytest.mark.serial
 @settings(max_examples=4, deadline=None, database=None,
           suppress_health_check=[HealthCheck.too_slow])
 @given(key=st.sampled_from(KEYS), value=st.sampled_from(HOSTILE))
@@ -278,7 +273,7 @@ def _run_with_file_size_limit(args, cwd, limit: int, ranks: int = 1):
                                                                 (limit, limit)))
 
 
-@pytest.mark.parametrize("ranks", [1, pytest.param(2, marks=[pytest.mark.mpi, NESTED])])
+@pytest.mark.parametrize("ranks", [1, pytest.param(2, marks=pytest.mark.serial)])
 def test_a_full_disk_during_the_run_keeps_the_earlier_results(tmp_path, ranks):
     """The probe tables outgrow the limit mid-run (1000 lumen probes, 20 KB per line; the
     traces, a line per EP step, fill first): exit 2, one error line naming the file and the
@@ -368,8 +363,7 @@ INJECT = textwrap.dedent("""
 """)
 
 
-@pytest.mark.mpi
-@NESTED
+@pytest.mark.serial
 @pytest.mark.parametrize("where,kind", [("build", "bug"), ("loop", "bug"), ("loop", "input"),
                                         ("loop", "disk")])
 def test_one_rank_fails_all_exit(tmp_path, where, kind):

@@ -11,7 +11,9 @@ from parallel_gut.bench import cost_model as cm
 TRUE = {"a": 2e-5, "b": 7e-7, "growth": 1.15, "k0": 18.0, "w": 0.8, "s0": 0.5, "s1": 4e-5}
 
 
-def _run(ranks, dofs, cells, solves, load, newton_per_solve=3.5):
+def _synthetic_run(ranks, dofs, cells, solves, load, newton_per_solve=3.5):
+    """The record a run would leave had it cost exactly TRUE, with every phase ``load``
+    times longer."""
     newton = solves * newton_per_solve
     k = TRUE["k0"] * TRUE["growth"] ** math.log2(dofs / 15000)
     eff = 1.0 if ranks == 1 else 1 / (1 + TRUE["w"] * math.sqrt(ranks - 1)
@@ -32,9 +34,9 @@ def _run(ranks, dofs, cells, solves, load, newton_per_solve=3.5):
 
 
 def test_calibration_recovers_the_costs_it_was_made_from():
-    runs = {"mechanics-1": _run(1, 15000, 11000, 4, load=3.0),
-            "mechanics-2": _run(2, 15000, 11000, 4, load=6.5),
-            "mechanics-h025-1": _run(1, 40000, 30000, 4, load=2.0)}
+    runs = {"mechanics-1": _synthetic_run(1, 15000, 11000, 4, load=3.0),
+            "mechanics-2": _synthetic_run(2, 15000, 11000, 4, load=6.5),
+            "mechanics-h025-1": _synthetic_run(1, 40000, 30000, 4, load=2.0)}
     p = cm.calibrate(runs)
     assert p["a"] == pytest.approx(TRUE["a"], rel=1e-9)
     assert p["b"] == pytest.approx(TRUE["b"], rel=1e-9)
@@ -43,7 +45,7 @@ def test_calibration_recovers_the_costs_it_was_made_from():
     assert p["setup_fixed_s"] == pytest.approx(TRUE["s0"], rel=1e-9)
     assert p["setup_per_cell"] == pytest.approx(TRUE["s1"], rel=1e-9)
     # ... and predicts a run it was not calibrated on: 8x the dofs on 2 ranks
-    big = _run(2, 120000, 88000, 4, load=1.0)["summary"]
+    big = _synthetic_run(2, 120000, 88000, 4, load=1.0)["summary"]
     t = cm.predict(p, ranks=2, cells=88000, mechanics_dofs=120000, mech_solves=4)
     assert t["mechanics"] == pytest.approx(big["t_mechanics"], rel=1e-9)
     assert t["newton"] == pytest.approx(big["newton"]) and t["krylov"] == pytest.approx(

@@ -23,15 +23,14 @@ def test_hertz_formulas_are_consistent():
 
 
 @pytest.mark.mpi
-def test_coarse_hertz_run_lands_near_the_analytic_pressure(tmp_path):
+def test_coarse_hertz_run_lands_near_the_analytic_pressure(mpi_tmp_path):
     """h = 0.06 cm (about 4 contact facets across the half-width), augmented Lagrangian.
     Stated bounds: p0 within 6 % of Hertz at the measured load, the half-width within one
     facet, the largest penetration below 1 % of h; the contact forces balance the load.
     (The peak nodal pressure of so coarse a mesh depends on where the nodes fall: 2.0-3.5 %
     over four gmsh size-field variants at h = 0.06, 1-8 % at h = 0.1.)"""
     comm = MPI.COMM_WORLD
-    out = tmp_path / "hertz" if comm.rank == 0 else None
-    out = comm.bcast(str(out) if out else None, root=0)
+    out = str(mpi_tmp_path / "hertz")
     h = 0.06
     cfg = config.load("hertz", [f"hertz.mesh_size_contact_cm={h}", "contact.update=step"])
     summary = simulation.run_scene(cfg, out, comm)
@@ -48,6 +47,6 @@ def test_coarse_hertz_run_lands_near_the_analytic_pressure(tmp_path):
         # the foundation only moves once the gap has closed
         steps = r["steps"]
         assert steps[0]["foundation_uy_cm"] == 0.0 and steps[-1]["foundation_uy_cm"] < 0.0
-        saved = json.loads((tmp_path / "hertz" / "hertz.json").read_text())
+        saved = json.loads((mpi_tmp_path / "hertz" / "hertz.json").read_text())
         assert saved["p0_rel_error"] == pytest.approx(r["p0_rel_error"])
-        assert (tmp_path / "hertz" / "hertz.png").stat().st_size > 0
+        assert (mpi_tmp_path / "hertz" / "hertz.png").stat().st_size > 0

@@ -13,9 +13,9 @@ from parallel_gut import simulation
 
 
 @pytest.mark.mpi
-def test_mechanics_activation_scene(tmp_path):
+def test_mechanics_activation_scene(mpi_tmp_path):
     cfg = config.load("mechanics-activation", ["time.end_time_s=2.0", "time.output_interval_s=1.0"])
-    out = MPI.COMM_WORLD.bcast(str(tmp_path / "run"), root=0)
+    out = str(mpi_tmp_path / "run")
     summary = simulation.run_scene(cfg, out, MPI.COMM_WORLD)
     history = summary["results"]["mechanics"]["history"]
     assert [h["t_s"] for h in history] == [0.0, 1.0, 2.0]

@@ -15,13 +15,12 @@
 * A checkpoint of another mesh or scene is refused: exit 2, one ``error:`` line, nothing
   written.
 
-Tests that start ``mpirun`` themselves are marked ``mpi`` and skipped inside an MPI session
-of more than one rank (they would run once per rank).
+Tests that start ``mpirun`` themselves are marked ``serial`` (conftest.py: skipped inside
+an MPI session of more than one rank, where they would run once per rank).
 """
 from __future__ import annotations
 
 import json
-import os
 import random
 import signal
 import subprocess
@@ -32,10 +31,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import ROOT, run_cli
+from conftest import child_env, read_probes, read_summary, run_cli, under_mpirun
 
-NESTED = pytest.mark.skipif(os.environ.get("OMPI_COMM_WORLD_SIZE") is not None,
-                            reason="starts mpirun itself (runs in the serial pass)")
 KILL_ENV = "PARALLEL_GUT_TEST_CHECKPOINT_KILL"
 DELAY_ENV = "PARALLEL_GUT_TEST_CHECKPOINT_DELAY_S"
 
@@ -50,35 +47,11 @@ def _sets(items):
     return [a for s in items for a in ("--set", s)]
 
 
-def _env(**extra):
-    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               PYTHONPATH=str(ROOT), **extra)
-    for key in list(env):   # a test's own MPI environment must not leak into a child mpirun
-        if key.startswith(("OMPI_COMM_WORLD", "PMIX_", "OMPI_MCA_orte", "PMI_")):
-            env.pop(key)
-    return env
-
-
-def _mpi(cmd, ranks):
-    if ranks == 1:
-        return cmd
-    return ["mpirun", "-n", str(ranks), *(["--oversubscribe"] if ranks > 2 else []), *cmd]
-
-
-def _run(args, cwd, ranks=1, timeout=600, **env):
-    return subprocess.run(_mpi([sys.executable, "-m", "parallel_gut", *args], ranks), cwd=cwd,
-                          env=_env(**env), capture_output=True, text=True, timeout=timeout)
-
-
-def _probes(folder) -> np.ndarray:
-    return np.loadtxt(Path(folder, "probes.csv"), delimiter=",", skiprows=1, ndmin=2)
-
-
 def _assert_continues(resumed, whole, tol):
     """The resumed run's rows equal the uninterrupted run's at the same times, to ``tol``
     relative to the largest value (the paper's pressure columns are about 5 kPa; Newton's
     tolerance is relative)."""
-    a, b = _probes(whole), _probes(resumed)
+    a, b = read_probes(whole), read_probes(resumed)
     rows = [np.flatnonzero(np.isclose(a[:, 0], t, atol=1e-9)) for t in b[:, 0]]
     assert all(len(r) == 1 for r in rows), (a[:, 0], b[:, 0])
     a = a[[r[0] for r in rows]]
@@ -153,12 +126,11 @@ def _keys_script(mode: str, folder: str) -> None:
 
 
 def _script(args, cwd, ranks=1, timeout=300):
-    return subprocess.run(_mpi([sys.executable, __file__, *args], ranks), cwd=cwd, env=_env(),
-                          capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(under_mpirun([sys.executable, __file__, *args], ranks), cwd=cwd,
+                          env=child_env(), capture_output=True, text=True, timeout=timeout)
 
 
-@pytest.mark.mpi
-@NESTED
+@pytest.mark.serial
 @pytest.mark.parametrize("written, read", [(2, 1), (1, 2), (2, 3)])
 def test_saved_values_come_back_at_the_same_dofs_on_another_partition(tmp_path, written, read):
     folder = str(tmp_path / "checkpoint")
@@ -182,32 +154,25 @@ SCENES = {"mesentery": (COARSE, 21.0, 23.0),
 def runs(tmp_path_factory):
     """Each of SCENES on 1 and 2 ranks: uninterrupted, and stopped (its checkpoint) at the
     restart time."""
-    if os.environ.get("OMPI_COMM_WORLD_SIZE") is not None:
-        pytest.skip("starts mpirun itself (runs in the serial pass)")
     base = tmp_path_factory.mktemp("ranks")
     done = {}
     for scene, (sets, t_stop, t_end) in SCENES.items():
         for ranks in (1, 2):
             for name, end in (("whole", t_end), ("part", t_stop)):
                 out = base / f"{scene}-{name}{ranks}"
-                result = _run([scene, *_sets(sets + [f"time.end_time_s={end}"]),
-                               "--out", str(out)], base, ranks=ranks)
+                result = run_cli([scene, *_sets(sets + [f"time.end_time_s={end}"]),
+                                  "--out", str(out)], base, ranks=ranks)
                 assert result.returncode == 0, result.stderr[-3000:]
                 done[scene, name, ranks] = out
     return base, done
 
 
-def _summary(folder) -> dict:
-    return json.loads(Path(folder, "summary.json").read_text())
-
-
 def _first_activations(folder) -> np.ndarray:
-    return np.array([p["first_activation_s"] for p in _summary(folder)["results"]["probes"]],
+    return np.array([p["first_activation_s"] for p in read_summary(folder)["results"]["probes"]],
                     dtype=float)
 
 
-@pytest.mark.mpi
-@NESTED
+@pytest.mark.serial
 @pytest.mark.parametrize("scene, written, continued", [
     ("mesentery", 2, 1), ("mesentery", 1, 2), ("mesentery", 2, 4),
     ("ep-tube", 2, 1), ("ep-tube", 1, 2)])
@@ -216,13 +181,13 @@ def test_a_restart_on_another_rank_count_equals_the_uninterrupted_run(runs, scen
     base, done = runs
     sets, t_stop, t_end = SCENES[scene]
     resumed = base / f"{scene}-resumed{written}to{continued}"
-    result = _run([scene, *_sets(sets + [f"time.end_time_s={t_end}"]),
-                   "--restart", str(done[scene, "part", written] / "checkpoint"),
-                   "--out", str(resumed)], base, ranks=continued)
+    result = run_cli([scene, *_sets(sets + [f"time.end_time_s={t_end}"]),
+                      "--restart", str(done[scene, "part", written] / "checkpoint"),
+                      "--out", str(resumed)], base, ranks=continued)
     assert result.returncode == 0, result.stderr[-3000:]
     meta = json.loads((done[scene, "part", written] / "checkpoint" / "meta.json").read_text())
-    assert meta["ranks"] == written and _summary(resumed)["ranks"] == continued
-    assert _summary(resumed)["time_window_s"] == pytest.approx([t_stop, t_end])
+    assert meta["ranks"] == written and read_summary(resumed)["ranks"] == continued
+    assert read_summary(resumed)["time_window_s"] == pytest.approx([t_stop, t_end])
     for ranks in (1, 2):          # the uninterrupted run on either rank count
         whole = done[scene, "whole", ranks]
         _assert_continues(resumed, whole, 1e-8)
@@ -231,18 +196,17 @@ def test_a_restart_on_another_rank_count_equals_the_uninterrupted_run(runs, scen
         if scene == "ep-tube":    # crossings restored from before the restart, and after it
             assert np.nanmin(b) < t_stop < np.nanmax(b)
         if scene == "mesentery":
-            ha = _summary(whole)["results"]["mechanics"]["history"]
-            hb = _summary(resumed)["results"]["mechanics"]["history"]
+            ha = read_summary(whole)["results"]["mechanics"]["history"]
+            hb = read_summary(resumed)["results"]["mechanics"]["history"]
             assert np.allclose([h["max_displacement_cm"] for h in hb],
                                [h["max_displacement_cm"] for h in ha[-len(hb):]],
                                rtol=0, atol=1e-8)
 
 
-@pytest.mark.mpi
-@NESTED
+@pytest.mark.serial
 def test_the_warm_up_is_stored_once_for_every_rank_count(runs):
     _, done = runs
-    one, two = (_summary(done["mesentery", "whole", r])["warmup"] for r in (1, 2))
+    one, two = (read_summary(done["mesentery", "whole", r])["warmup"] for r in (1, 2))
     assert one["folder"] == two["folder"]
     assert two["reused"]                          # written by (at least) the 1-rank run
     meta = json.loads(Path(two["folder"], "meta.json").read_text())
@@ -255,7 +219,7 @@ def test_the_warm_up_is_stored_once_for_every_rank_count(runs):
 def cable(tmp_path_factory):
     """ep-cable to 3 s with checkpoints at 1, 2 and 3 s, uninterrupted."""
     base = tmp_path_factory.mktemp("cable")
-    result = _run([*CABLE, "--out", str(base / "whole")], base)
+    result = run_cli([*CABLE, "--out", str(base / "whole")], base)
     assert result.returncode == 0, result.stderr[-3000:]
     return base / "whole"
 
@@ -270,30 +234,29 @@ STAGES = {"files": ("checkpoint", 1.0),       # new rank files written, no meta.
 @pytest.mark.parametrize("stage", sorted(STAGES))
 def test_a_run_killed_during_a_checkpoint_write_restarts(tmp_path, cable, stage):
     out = tmp_path / "killed"
-    killed = _run([*CABLE, "--out", str(out)], tmp_path, **{KILL_ENV: f"{stage}:2"})
+    killed = run_cli([*CABLE, "--out", str(out)], tmp_path, **{KILL_ENV: f"{stage}:2"})
     assert killed.returncode == -signal.SIGKILL, killed.stderr[-3000:]
     partial = Path(f"{out}.partial")
     left, t_restart = STAGES[stage]
     assert (partial / left / "meta.json").is_file()
-    resumed = _run([*CABLE, "--restart", str(partial / "checkpoint"),
-                    "--out", str(tmp_path / "resumed")], tmp_path)
+    resumed = run_cli([*CABLE, "--restart", str(partial / "checkpoint"),
+                       "--out", str(tmp_path / "resumed")], tmp_path)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     said = [ln for ln in resumed.stderr.splitlines() if ln.startswith("note:")]
     assert (len(said) == 1 and "checkpoint.previous" in said[0]) == (left != "checkpoint")
-    assert _summary(tmp_path / "resumed")["time_window_s"][0] == pytest.approx(t_restart)
+    assert read_summary(tmp_path / "resumed")["time_window_s"][0] == pytest.approx(t_restart)
     _assert_continues(tmp_path / "resumed", cable, 1e-10)
 
 
-@pytest.mark.mpi
-@NESTED
+@pytest.mark.serial
 def test_a_two_rank_run_killed_during_a_checkpoint_write_restarts(tmp_path, cable):
     out = tmp_path / "killed"
-    killed = _run([*CABLE, "--out", str(out)], tmp_path, ranks=2, **{KILL_ENV: "moved:2"})
+    killed = run_cli([*CABLE, "--out", str(out)], tmp_path, ranks=2, **{KILL_ENV: "moved:2"})
     assert killed.returncode != 0
     partial = Path(f"{out}.partial")
     assert not (partial / "checkpoint").exists()
-    resumed = _run([*CABLE, "--restart", str(partial / "checkpoint"),
-                    "--out", str(tmp_path / "resumed")], tmp_path, ranks=2)
+    resumed = run_cli([*CABLE, "--restart", str(partial / "checkpoint"),
+                       "--out", str(tmp_path / "resumed")], tmp_path, ranks=2)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     _assert_continues(tmp_path / "resumed", cable, 1e-8)
 
@@ -318,7 +281,7 @@ def test_a_damaged_checkpoint_falls_back_to_the_one_before(tmp_path, cable):
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     said = [ln for ln in resumed.stderr.splitlines() if ln.startswith("note:")]
     assert len(said) == 1 and "checkpoint.previous" in said[0] and "incomplete" in said[0]
-    assert _summary(tmp_path / "resumed")["time_window_s"] == pytest.approx([3.0, 4.0])
+    assert read_summary(tmp_path / "resumed")["time_window_s"] == pytest.approx([3.0, 4.0])
 
 
 def _loop_script(folder: str) -> None:
@@ -356,7 +319,7 @@ def test_checkpoint_writes_killed_at_random_times_leave_a_consistent_one(tmp_pat
         log = tmp_path / "log.txt"
         with open(log, "w") as out:
             proc = subprocess.Popen([sys.executable, __file__, "loop", str(folder)],
-                                    cwd=tmp_path, env=_env(**{DELAY_ENV: "0.02"}),
+                                    cwd=tmp_path, env=child_env(**{DELAY_ENV: "0.02"}),
                                     stdout=out, stderr=subprocess.PIPE, text=True)
         start = time.monotonic()
         while "saved" not in log.read_text():

@@ -13,8 +13,8 @@ parallel_gut/post/scaling.py).
   report over all of them.
 
 Runs are subprocesses of a tiny mesentery case (coarse mesh, 20 s warm-up stored in
-checkpoints/, 1 s of coupled window). Tests that start mpirun themselves are skipped inside
-an MPI session of more than one rank.
+checkpoints/, 1 s of coupled window). Tests that start mpirun or a job template themselves
+are marked ``serial`` (conftest.py: skipped inside an MPI session of more than one rank).
 """
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, SAME_PARTITION, child_env, read_summary
 
 TINY = ["geometry.tube.mesh_size_cm=0.5", "geometry.tube.contact_mesh_size_cm=0.35",
         "output.fields=false", "output.lumen_probes=8", "coupling.mechanics_every=10",
@@ -37,19 +37,10 @@ SETS = [a for s in TINY for a in ("--set", s)]
 WINDOW_SETS = SETS[4:]          # without the mesh sizes (the weak study chooses them)
 
 
-def _serial_session():
-    from mpi4py import MPI
-    if MPI.COMM_WORLD.size > 1:
-        pytest.skip("starts its own mpirun: run from the serial session")
-
-
-def _env(**extra):
-    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               PYTHONPATH=str(ROOT), SCOTCH_PTHREAD_NUMBER="1", **extra)
-    for key in list(env):   # a test's own MPI environment must not leak into a child mpirun
-        if key.startswith(("OMPI_COMM_WORLD", "PMIX_", "OMPI_MCA_orte", "PMI_", "SLURM_")):
-            env.pop(key)
-    return env
+def _job_env(**extra):
+    """conftest.child_env without the SLURM_* of an enclosing job (the stand-ins set their
+    own) and with one SCOTCH thread (the 1- and 2-rank runs compared on steady partitions)."""
+    return child_env(drop=("SLURM_",), **SAME_PARTITION, **extra)
 
 
 def _check(proc):
@@ -81,7 +72,6 @@ def _log_view_counts(text: str) -> dict:
 @pytest.fixture(scope="module")
 def strong_study(tmp_path_factory):
     """jobs/strong-scaling.sbatch on 1 and 2 ranks of the tiny case (with -log_view)."""
-    _serial_session()
     folder = tmp_path_factory.mktemp("strong")
     env, state = _slurm(folder)
     _submit("strong-scaling.sbatch", env, ["mesentery", *SETS], RANKS="1 2",
@@ -90,7 +80,7 @@ def strong_study(tmp_path_factory):
     return folder
 
 
-@pytest.mark.mpi
+@pytest.mark.serial
 @pytest.mark.parametrize("ranks", [1, 2])
 def test_phases_are_the_log_view_events_with_the_same_counts_and_nested(strong_study, ranks):
     log = strong_study / f"log-n{ranks}.txt"
@@ -215,7 +205,7 @@ def _slurm(folder: Path):
         path.write_text(text)
         path.chmod(path.stat().st_mode | stat.S_IEXEC)
     venv = Path(sys.executable).parent.parent
-    env = _env(PATH=f"{bin_dir}:{os.environ['PATH']}", VENV=str(venv))
+    env = _job_env(PATH=f"{bin_dir}:{os.environ['PATH']}", VENV=str(venv))
     return env, state
 
 
@@ -236,22 +226,18 @@ def _jobs_ok(state: Path, n: int):
     assert len(statuses) == n and all(s.read_text() == "0" for s in statuses), outs
 
 
-def _summary(folder):
-    return json.loads((Path(folder) / "summary.json").read_text())
-
-
 def _coupled(summary):
     stages = summary["phases"]["total"]["stages"]
     return sum(v["wall_s"] for k, v in stages.items() if k.startswith("coupled."))
 
 
-@pytest.mark.mpi
+@pytest.mark.serial
 def test_strong_template_and_collect(strong_study):
     out = strong_study / "study"
     study = json.loads((out / "strong-scaling.json").read_text())
     assert (out / "strong-scaling.png").stat().st_size > 0
     assert study["kind"] == "strong" and [r["ranks"] for r in study["runs"]] == [1, 2]
-    s1, s2 = _summary(out / "n1"), _summary(out / "n2")
+    s1, s2 = read_summary(out / "n1"), read_summary(out / "n2")
     one, two = study["runs"]
     for key, t1, t2 in (("total", s1["phases"]["total"]["wall_s"],
                          s2["phases"]["total"]["wall_s"]),
@@ -277,9 +263,8 @@ def test_strong_template_and_collect(strong_study):
     assert two["agreement"]["peak_displacement_rel"] < 1e-5
 
 
-@pytest.mark.mpi
+@pytest.mark.serial
 def test_weak_template_meshes_and_efficiency(tmp_path, slurm):
-    _serial_session()
     env, state = slurm
     out = tmp_path / "weak"
     _submit("weak-scaling.sbatch", env, ["mesentery", *WINDOW_SETS], RANKS="1 2", OUT=str(out))
@@ -291,7 +276,7 @@ def test_weak_template_meshes_and_efficiency(tmp_path, slurm):
     assert one["mesh_size_cm"] == pytest.approx(0.5)
     assert two["mesh_size_cm"] == pytest.approx(0.5 / 2 ** 0.5, rel=1e-5)
     assert 0.8 < two["dofs_per_rank"] / one["dofs_per_rank"] < 1.25
-    s1, s2 = _summary(out / "n1"), _summary(out / "n2")
+    s1, s2 = read_summary(out / "n1"), read_summary(out / "n2")
     assert two["efficiency"]["coupled"] == pytest.approx(_coupled(s1) / _coupled(s2), rel=1e-12)
     k1 = s1["results"]["mechanics"]["krylov_its"] / s1["results"]["mechanics"]["newton_its"]
     k2 = s2["results"]["mechanics"]["krylov_its"] / s2["results"]["mechanics"]["newton_its"]
@@ -299,9 +284,8 @@ def test_weak_template_meshes_and_efficiency(tmp_path, slurm):
     assert study["krylov_growth_per_dof_doubling"] == [pytest.approx((k2 / k1) ** (1 / doublings))]
 
 
-@pytest.mark.mpi
+@pytest.mark.serial
 def test_sweep_template_one_task_per_line_and_one_report(tmp_path, slurm):
-    _serial_session()
     env, state = slurm
     params = tmp_path / "params.txt"
     params.write_text("# penalty sweep\n--set contact.penalty_scale=1\n\n"
@@ -310,7 +294,7 @@ def test_sweep_template_one_task_per_line_and_one_report(tmp_path, slurm):
     _submit("sweep.sbatch", env, ["mesentery", *SETS], PARAMS=str(params), OUT=str(out),
             NTASKS="1")
     _jobs_ok(state, 2)                                   # the array (2 tasks) + the report
-    s0, s1 = _summary(out / "task-0"), _summary(out / "task-1")
+    s0, s1 = read_summary(out / "task-0"), read_summary(out / "task-1")
     assert s0["config"]["contact"]["penalty_scale"] == 1
     assert s1["config"]["contact"]["penalty_scale"] == 4
     assert s0["config"]["time"]["output_interval_s"] == 0.5       # the common --set
@@ -322,8 +306,8 @@ def test_sweep_template_one_task_per_line_and_one_report(tmp_path, slurm):
     assert len(rows) == 2
 
 
+@pytest.mark.serial
 def test_sweep_without_a_parameter_file_fails_clearly(tmp_path, slurm):
-    _serial_session()
     env, _ = slurm
     proc = subprocess.run(["bash", str(ROOT / "jobs" / "sweep.sbatch"), "mesentery"], cwd=ROOT,
                           env=dict(env, PARAMS=str(tmp_path / "missing.txt")),
@@ -351,11 +335,11 @@ def test_weak_mesh_sizes_follow_the_rank_count():
         weak_mesh_sets(4, mode="refine")
 
 
+@pytest.mark.serial
 def test_collect_of_a_folder_without_a_run_is_one_clear_error(tmp_path):
-    _serial_session()
     proc = subprocess.run([sys.executable, "-m", "parallel_gut", "scaling", "collect",
                            str(tmp_path), "--out", str(tmp_path / "s.json")], cwd=tmp_path,
-                          env=_env(), capture_output=True, text=True, timeout=120)
+                          env=_job_env(), capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
         f"error: {tmp_path}: not a run directory (no summary.json)"]

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
+from conftest import read_probes
 from parallel_gut import config
 from parallel_gut import simulation
 
@@ -18,26 +19,23 @@ COARSE = ["geometry.tube.mesh_size_cm=0.5", "geometry.tube.contact_mesh_size_cm=
 WINDOW = ["warmup.duration_s=20", "time.end_time_s=24", "time.output_interval_s=1.0"]
 
 
-def _run(scene, out, extra=(), comm=MPI.COMM_SELF, restart=None):
+def _run_coarse(scene, out, extra=(), comm=MPI.COMM_SELF, restart=None):
+    """``scene`` in-process on the shared coarse mesh and window (``extra``: more --set)."""
     cfg = config.load(scene, COARSE + WINDOW + list(extra))
     return simulation.run_scene(cfg, out, comm, restart=restart)
-
-
-def _probes(folder):
-    return np.loadtxt(f"{folder}/probes.csv", delimiter=",", skiprows=1, ndmin=2)
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("scenes")
-    return {name: (_run(name, base / name), base / name)
+    return {name: (_run_coarse(name, base / name), base / name)
             for name in ("mesentery", "unconfined", "adhesion")}
 
 
 def _facing_distance(folder):
     """Distance between the facing-wall probes facing_A, facing_B (current positions)."""
     header = open(f"{folder}/probes.csv").readline().strip().split(",")
-    rows = _probes(folder)
+    rows = read_probes(folder)
     summary = json.loads(open(f"{folder}/summary.json").read())
     x = {p["name"]: np.array(p["point_cm"]) for p in summary["results"]["probes"]}
     pos = {n: x[n] + rows[:, [header.index(f"{n}.u_{c}") for c in "xyz"]]
@@ -53,7 +51,7 @@ def test_traces_resolve_every_ep_step_and_agree_with_the_outputs(runs):
     header = open(f"{folder}/traces.csv").readline().strip().split(",")
     assert header == open(f"{folder}/probes.csv").readline().strip().split(",")
     traces = np.loadtxt(f"{folder}/traces.csv", delimiter=",", skiprows=1, ndmin=2)
-    outputs = _probes(folder)
+    outputs = read_probes(folder)
     dt = cfg["ep"]["dt_s"]
     assert np.allclose(np.diff(traces[:, 0]), dt, atol=1e-9)
     mech = [j for j, c in enumerate(header) if c.endswith((".u_x", ".pressure"))]
@@ -82,8 +80,8 @@ def test_peaks_are_taken_at_every_mechanics_solve(tmp_path, monkeypatch):
                        st["smallest_gap_cm"]))
         return report
     monkeypatch.setattr(Mechanics, "solve", logged)
-    summary = _run("mesentery", tmp_path / "run", ["coupling.mechanics_every=2",
-                                                    "time.output_interval_s=2.0"])
+    summary = _run_coarse("mesentery", tmp_path / "run", ["coupling.mechanics_every=2",
+                                                           "time.output_interval_s=2.0"])
     res = summary["results"]
     u, p, force, gap = (np.array([np.nan if v is None else v for v in col])
                         for col in zip(*solves))
@@ -123,10 +121,10 @@ def test_robin_springs_reduce_peak_displacement(runs):
 
 def test_warmup_is_stored_and_reused(runs, tmp_path):
     summary, folder = runs["mesentery"]
-    again = _run("mesentery", tmp_path / "again", ["time.end_time_s=21"])
+    again = _run_coarse("mesentery", tmp_path / "again", ["time.end_time_s=21"])
     assert again["warmup"]["reused"] and again["warmup"]["folder"] == summary["warmup"]["folder"]
     # the same state at the start of the window: identical probe rows at t = 20 s
-    assert np.array_equal(_probes(tmp_path / "again")[0], _probes(folder)[0])
+    assert np.array_equal(read_probes(tmp_path / "again")[0], read_probes(folder)[0])
 
 
 def test_hernia_severe_delays_activation_in_and_past_the_zone(tmp_path):
@@ -144,7 +142,7 @@ def test_hernia_severe_delays_activation_in_and_past_the_zone(tmp_path):
         cfg = config.load(scene, extra)
         cfg.output.probes = [config.Probe(name=f"p{s}", s_cm=s) for s in s_points]
         simulation.run_scene(cfg, tmp_path / scene, MPI.COMM_SELF)
-        rows = _probes(tmp_path / scene)
+        rows = read_probes(tmp_path / scene)
         crossings = [upward_crossings(rows[:, 0], rows[:, 1 + i], cfg.ep.activation_threshold)
                      for i in range(len(s_points))]
         delays[scene] = np.array([wave_delay(crossings[1], c) for c in crossings[2:]]
@@ -158,12 +156,12 @@ def test_hernia_severe_delays_activation_in_and_past_the_zone(tmp_path):
 
 def test_restart_equals_continuous(tmp_path):
     extra = ["time.end_time_s=23", "checkpoint.interval_s=1.0"]
-    continuous = _run("mesentery", tmp_path / "full", extra)
+    continuous = _run_coarse("mesentery", tmp_path / "full", extra)
     # restart from the checkpoint the continuous run wrote at t = 21 s: a shorter run
-    part = _run("mesentery", tmp_path / "part", ["time.end_time_s=21"])
+    part = _run_coarse("mesentery", tmp_path / "part", ["time.end_time_s=21"])
     assert part["time_window_s"][1] == 21.0
-    resumed = _run("mesentery", tmp_path / "resumed", extra,
-                   restart=str(tmp_path / "part" / "checkpoint"))
+    resumed = _run_coarse("mesentery", tmp_path / "resumed", extra,
+                          restart=str(tmp_path / "part" / "checkpoint"))
     a = np.loadtxt(tmp_path / "full" / "probes.csv", delimiter=",", skiprows=1)
     b = np.loadtxt(tmp_path / "resumed" / "probes.csv", delimiter=",", skiprows=1)
     assert np.allclose(b[:, 0], a[-len(b):, 0])
@@ -192,12 +190,12 @@ def test_default_window_covers_two_proximal_cycles_and_reaches_limb_b(tmp_path):
 
 
 @pytest.mark.mpi(min_size=2)
-def test_coupled_one_and_two_ranks_agree(tmp_path_factory):
+def test_coupled_one_and_two_ranks_agree(mpi_tmp_path):
     comm = MPI.COMM_WORLD
-    base = comm.bcast(str(tmp_path_factory.mktemp("ranks")) if comm.rank == 0 else None, root=0)
+    base = mpi_tmp_path
     extra = ["time.end_time_s=22", "warmup.reuse=false"]
-    serial = _run("mesentery", f"{base}/serial{comm.rank}", extra, comm=MPI.COMM_SELF)
-    parallel = _run("mesentery", f"{base}/parallel", extra, comm=comm)
+    serial = _run_coarse("mesentery", f"{base}/serial{comm.rank}", extra, comm=MPI.COMM_SELF)
+    parallel = _run_coarse("mesentery", f"{base}/parallel", extra, comm=comm)
     a = [h["max_displacement_cm"] for h in serial["results"]["mechanics"]["history"]]
     b = [h["max_displacement_cm"] for h in parallel["results"]["mechanics"]["history"]]
     assert np.allclose(a, b, rtol=1e-8, atol=1e-9)

@@ -7,12 +7,12 @@ seconds of simulated time. A stopped run exits 75 with ``DIR`` in place (no ``DI
 together equal the uninterrupted run to 1e-10 on the same output times. The SLURM template
 is run with stand-ins for ``srun`` and ``scontrol`` on PATH.
 
-The 2-rank tests start their own ``mpirun`` and are marked ``mpi`` but skipped inside an MPI
-session of more than one rank (they would run once per rank).
+The 2-rank test starts its own ``mpirun`` and is marked ``serial`` (conftest.py: skipped
+inside an MPI session of more than one rank, where it would run once per rank).
 """
 from __future__ import annotations
 
-import csv
+import functools
 import json
 import os
 import signal
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, SAME_PARTITION, child_env, cli_command, read_probes, run_cli
 
 EXIT_INTERRUPTED = 75
 #: ep-tube with 2 s between outputs and a coupled step of one EP step (0.1 s): a stop
@@ -33,23 +33,8 @@ EP_TUBE = ["ep-tube", "--set", "time.end_time_s=8", "--set", "time.output_interv
            "--set", "coupling.mechanics_every=1", "--set", "output.fields=false"]
 
 
-def _env():
-    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               PYTHONPATH=str(ROOT), SCOTCH_PTHREAD_NUMBER="1")
-    for key in list(env):   # a test's own MPI environment must not leak into a child mpirun
-        if key.startswith(("OMPI_COMM_WORLD", "PMIX_", "OMPI_MCA_orte", "PMI_")):
-            env.pop(key)
-    return env
-
-
-def _command(args, ranks):
-    cmd = [sys.executable, "-m", "parallel_gut", *args]
-    return ["mpirun", "-n", str(ranks), *cmd] if ranks > 1 else cmd
-
-
-def _run(args, cwd, ranks=1, timeout=300):
-    return subprocess.run(_command(args, ranks), cwd=cwd, env=_env(), capture_output=True,
-                          text=True, timeout=timeout)
+#: a CLI run of these tests: pieces and whole compared to 1e-10 need the same partition
+_run = functools.partial(run_cli, timeout=300, **SAME_PARTITION)
 
 
 def _run_and_signal(args, cwd, sig, *, ranks=1, when="progress", second_after=None,
@@ -60,8 +45,8 @@ def _run_and_signal(args, cwd, sig, *, ranks=1, when="progress", second_after=No
     (exit status, stdout, stderr, seconds from the first signal to the exit)."""
     out, err = Path(cwd, "stdout.txt"), Path(cwd, "stderr.txt")
     with open(out, "w") as fo, open(err, "w") as fe:
-        proc = subprocess.Popen(_command(args, ranks), cwd=cwd, env=_env(), stdout=fo,
-                                stderr=fe, text=True)
+        proc = subprocess.Popen(cli_command(args, ranks), cwd=cwd, env=child_env(**SAME_PARTITION),
+                                stdout=fo, stderr=fe, text=True)
     start = time.monotonic()
     try:
         while not (Path(when).is_dir() if isinstance(when, Path)
@@ -84,9 +69,7 @@ def _run_and_signal(args, cwd, sig, *, ranks=1, when="progress", second_after=No
 
 def _probes(folder) -> dict:
     """probes.csv as {t: [values]}."""
-    with open(Path(folder, "probes.csv")) as f:
-        rows = list(csv.reader(f))[1:]
-    return {float(r[0]): [float(v) for v in r[1:]] for r in rows}
+    return {row[0]: row[1:] for row in read_probes(folder).tolist()}
 
 
 def _assert_pieces_equal_whole(pieces, whole, tol=1e-10):
@@ -114,15 +97,8 @@ def _assert_stopped(status, stderr, folder, end_time):
     return summary
 
 
-def _one_rank_session():
-    from mpi4py import MPI
-    if MPI.COMM_WORLD.size > 1:
-        pytest.skip("starts its own mpirun: run from the serial session")
-
-
-@pytest.mark.mpi
+@pytest.mark.serial
 def test_sigusr1_to_mpirun_stops_two_ranks_and_the_restart_continues_exactly(tmp_path):
-    _one_rank_session()
     stopped = tmp_path / "stopped"
     status, _, err, _ = _run_and_signal([*EP_TUBE, "--out", str(stopped)], tmp_path,
                                         signal.SIGUSR1, ranks=2)
@@ -206,7 +182,7 @@ def _stand_ins(tmp_path, srun_body: str) -> dict:
         path = bin_dir / name
         path.write_text(body)
         path.chmod(path.stat().st_mode | stat.S_IXUSR)
-    env = _env()
+    env = child_env(**SAME_PARTITION)
     env.update(PATH=f"{bin_dir}:{env['PATH']}", SLURM_JOB_ID="4242", SLURM_JOB_NAME="pg",
                SLURM_SUBMIT_DIR=str(tmp_path))
     for key in ("OUT", "VENV", "MAX_REQUEUES"):

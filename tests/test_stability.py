@@ -133,12 +133,9 @@ def test_inf_after_an_ep_step_is_caught_by_the_guard(tmp_path):
     _assert_failed_cleanly(result, out, "ep", "smc_recovery", 1.0, 0.9)
 
 
-@pytest.mark.mpi
+@pytest.mark.serial
 def test_nan_on_one_rank_stops_every_rank_cleanly(tmp_path):
     """The NaN appears on rank 1 only: the collective check stops both ranks alike."""
-    from mpi4py import MPI
-    if MPI.COMM_WORLD.size > 1:
-        pytest.skip("starts its own mpirun: run from the serial session")
     out = tmp_path / "failed"
     result = _run_script(NAN_REACTION.format(rank=1), [*CABLE, "--out", str(out)], tmp_path,
                          ranks=2, timeout=300)
