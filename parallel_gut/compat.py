@@ -70,6 +70,24 @@ def write_meshtags(xdmf, tags, mesh) -> None:
         xdmf.write_meshtags(tags)
 
 
+#: package option (PETSc options database, not prefixed): the C compiler flags of the
+#: JIT-compiled form kernels, e.g. ``-jit_cflags "-O3 -march=native"``; dolfinx's default
+#: is "-O2 -g0". The flags are part of the JIT cache key, so each set compiles once.
+JIT_CFLAGS_OPTION = "jit_cflags"
+
+
+def form(expr):
+    """``fem.form(expr)`` with the kernels compiled with the ``-jit_cflags`` option's flags
+    (dolfinx's defaults without it)."""
+    opts = PETSc.Options()
+    if not opts.hasName(JIT_CFLAGS_OPTION):
+        return fem.form(expr)
+    flags = opts.getString(JIT_CFLAGS_OPTION).split()
+    if NEW_API:
+        return fem.form(expr, jit_options={"cffi_extra_compile_args": flags})
+    return fem.form(expr, jit_params={"cffi_extra_compile_args": flags})
+
+
 def petsc_vec(u: fem.Function) -> PETSc.Vec:
     """The ghosted PETSc vector behind a Function."""
     return u.x.petsc_vec if NEW_API else u.vector

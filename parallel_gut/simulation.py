@@ -163,6 +163,7 @@ def _mechanics_step(sim: Simulation, t: float, t_next: float):
     if not sim.coupling.mechanics_due(sim.ep.smc_potential.x.array):
         return None
     mech.set_activation(sim.ep.smc_potential, dt=t_next - t)
+    mech.predict(t_next)             # the first Newton guess (mechanics.predictor)
     report = guards.solve_mechanics(sim, t_next)
     sim.coupling.solved()
     return report

@@ -29,6 +29,7 @@ BENCHMARKS = {
                                                            "meshes": (0.35, 0.25, 0.2)}),
     # the contact facets alone refined at the medium mesh: the pressed strip's resolution
     "contact-resolution": ("coupled_convergence", {"contact_sizes": ()}),
+    "mechanics-levers": "mechanics_levers",
 }
 
 

@@ -381,6 +381,9 @@ class MechanicsConfig:
                                    min=-1e3, max=1e3)
     fixed_ends: bool = _f(True, "clamp the end faces Gamma_D1, Gamma_D2 (u = 0)")
     increments: IncrementConfig = _f(IncrementConfig(), "increments and cut-backs")
+    predictor: str = _f("none", "first Newton guess of a solve: 'none' (the last "
+                        "equilibrium) or 'linear' (extrapolated from the last two; "
+                        "mechanics/predictor.py)", choices=("none", "linear"))
     constriction: ConstrictionConfig = _f(ConstrictionConfig(), "hernia ring and abdominal "
                                           "load (strangulating hernia)")
 

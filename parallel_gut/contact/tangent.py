@@ -157,7 +157,7 @@ class PartnerTangent:
             if key not in self._forms:
                 v = test if test is not None else ufl.TestFunction(self.surface.V)
                 du = trial if trial is not None else ufl.TrialFunction(self.surface.V)
-                self._forms[key] = fem.form(self.stiffness(u, v, du))
+                self._forms[key] = compat.form(self.stiffness(u, v, du))
             M = self._gap_matrices.get(key)
             if M is None:
                 M = self._gap_matrices[key] = fem.petsc.create_matrix(self._forms[key])

@@ -47,6 +47,7 @@ from parallel_gut.mechanics import fibres as fibre_fields
 from parallel_gut.mechanics import forms as mechanics_forms
 from parallel_gut.mechanics.activation import ActivationState
 from parallel_gut.mechanics.material import Material
+from parallel_gut.mechanics.predictor import Predictor
 from parallel_gut.mechanics.solver import PREFIX, reason_name, snes_problem
 from parallel_gut.mechanics.spaces import MixedSpaces
 from parallel_gut.mesh.tags import END_DISTAL, END_PROXIMAL
@@ -130,6 +131,7 @@ class Mechanics:
                                 lambda: self.problem.residual_norm(),
                                 self._current_displacement,
                                 *self.problem.snes.getTolerances()[:2])
+        self.predictor = Predictor(cfg.predictor, self.state, self.spaces.n_owned)
         self.counters = dict.fromkeys(COUNTERS, 0)
         self._wall_offset = -self.timer.total(SOLVE_PHASE)  # solves before this object
 
@@ -172,6 +174,11 @@ class Mechanics:
         """Target follower pressure on the lumen for the next :meth:`solve` [kPa]."""
         self.activation.set_lumen_pressure(pressure_kPa)
 
+    def predict(self, t: float) -> None:
+        """Start the next :meth:`solve`, the one for time ``t`` [s], from the configured
+        guess (``mechanics.predictor``, :mod:`parallel_gut.mechanics.predictor`)."""
+        self.predictor.predict(t)
+
     # ----------------------------------------------------------------------------------------
     # Solve
     def _sync(self) -> None:
@@ -196,6 +203,7 @@ class Mechanics:
                     f"{result.outer_iterations}: {reason_name(result.last.reason)}",
                     reason=reason_name(result.last.reason))
             self._sync()
+            self.predictor.accept()
         report.newton_its, report.krylov_its = result.newton_its, result.krylov_its
         report.pairing_rounds = result.pairing_rounds
         report.outer_iterations = result.outer_iterations
@@ -284,7 +292,10 @@ class Mechanics:
         arrays.update(gammas)
         if self.contact is not None:
             arrays.update(self.contact.checkpoint_arrays())
-        return arrays, {"lumen_pressure_kPa": lumen_pressure, "totals": self.totals}
+        predicted, predictor_meta = self.predictor.checkpoint()
+        arrays.update(predicted)
+        meta = {"lumen_pressure_kPa": lumen_pressure, "totals": self.totals}
+        return arrays, {**meta, "predictor": predictor_meta} if predictor_meta else meta
 
     def restore(self, arrays, meta: dict) -> None:
         """From :meth:`checkpoint`'s arrays or a checkpoint read back (io.checkpoint)."""
@@ -292,6 +303,7 @@ class Mechanics:
         self.activation.restore(arrays, meta["lumen_pressure_kPa"])
         if self.contact is not None:
             self.contact.restore_arrays(arrays)
+        self.predictor.restore(arrays, meta.get("predictor", {}))
         totals = meta["totals"]
         self.counters.update({k: totals[k] for k in COUNTERS})
         self._wall_offset = totals["wall_s"] - self.timer.total(SOLVE_PHASE)

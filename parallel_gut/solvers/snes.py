@@ -59,8 +59,8 @@ class SNESProblem:
         self.prefix = prefix
         if jacobian is None:
             jacobian = ufl.derivative(residual, state, ufl.TrialFunction(state.function_space))
-        self.L = fem.form(residual)
-        self.a = fem.form(jacobian)
+        self.L = compat.form(residual)
+        self.a = compat.form(jacobian)
         self.b = fem.petsc.create_vector(self.L)
         self.A = fem.petsc.create_matrix(self.a)
         self.x = compat.petsc_vec(state).copy()
