@@ -60,7 +60,9 @@ RUNS = [
      {**O3, "mech_snes_rtol": "1e-6", "ep_split_ksp_rtol": "1e-8"}),
     ("default (repeat 2)", None, [], {}),
 ]
+#: --quick: the default and one lever over the window's first 4 s (a smoke run of the bench)
 QUICK_RUNS = [DEFAULT, RUNS[3]]
+QUICK_SETTINGS = ["time.end_time_s=174"]
 #: a window of one output interval, to compile a run's kernels before it is timed
 COMPILE_ONLY = ["time.end_time_s=171"]
 
@@ -112,7 +114,11 @@ def run(out_dir, comm, quick: bool = False) -> dict:
     scratch = Path(comm.bcast(tempfile.mkdtemp(prefix="mech-levers-") if comm.rank == 0
                               else None))
     try:
-        return _measure(out, scratch, comm, QUICK_RUNS if quick else RUNS)
+        if quick:
+            return _measure(out, scratch, comm, [(label, lever, QUICK_SETTINGS + settings,
+                                                  options) for label, lever, settings, options
+                                                 in QUICK_RUNS])
+        return _measure(out, scratch, comm, RUNS)
     finally:
         comm.barrier()
         if comm.rank == 0:
