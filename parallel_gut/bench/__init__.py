@@ -50,6 +50,8 @@ BENCHMARKS = {
     "contact-resolution": ("coupled_convergence", {"contact_sizes": ()},
                            "coupled-convergence with only the contact facets refined at the "
                            "medium mesh"),
+    "mechanics-levers": ("mechanics_levers", {}, "mechanics and EP: each cost lever alone "
+                         "against the default on the coarse mesentery window"),
 }
 
 

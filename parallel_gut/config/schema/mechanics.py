@@ -208,5 +208,8 @@ class MechanicsConfig:
                                         "[kPa]", min=-1e3, max=1e3)
     fixed_ends: bool = setting(True, "clamp the end faces Gamma_D1, Gamma_D2 (u = 0)")
     increments: IncrementConfig = setting(IncrementConfig(), "increments and cut-backs")
+    predictor: str = setting("none", "first Newton guess of a solve: 'none' (the last "
+                             "equilibrium) or 'linear' (extrapolated from the last two; "
+                             "mechanics/predictor.py)", choices=("none", "linear"))
     constriction: ConstrictionConfig = setting(ConstrictionConfig(), "hernia ring and abdominal "
                                                "load (strangulating hernia)")
