@@ -4,7 +4,7 @@ scene, every key with its value and unit, one line each.
 The values are the ones a run would use (scene file, its base chain, the preset, then the
 ``--set`` overrides: parallel_gut/config/loading.py), written as ``--set`` takes them (TOML
 values), followed by the unit and the key's documentation from the schema's field metadata
-(parallel_gut/config/schema.py)::
+(parallel_gut/config/schema/)::
 
     ep.dt_s = 0.1  # [s] EP time step ...
 

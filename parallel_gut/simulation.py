@@ -41,9 +41,15 @@ from parallel_gut.coupling import StaggeredCoupling
 from parallel_gut.failures import Interrupted, NumericalFailure
 from parallel_gut.io import checkpoint, signals
 from parallel_gut.io.output import RunOutput
+from parallel_gut.io.progress import Progress
 from parallel_gut.recorder import Recorder
 from parallel_gut.timing import Timer
 from parallel_gut.warmup import advance_ep, warm_up
+
+
+#: the least wall time between two progress lines of the meshing, set-up and warm-up [s]
+#: (the window prints one line per output time)
+PROGRESS_INTERVAL_S = 5.0
 
 
 @dataclass
@@ -63,6 +69,8 @@ class Simulation:
     #: (arrays, meta) of :meth:`state` at the start of the output interval: what the
     #: checkpoint of a run stopped by a NumericalFailure holds
     last_good: tuple | None = None
+    #: the progress lines of the run's phases (rank 0), each with its own ETA
+    progress: Progress | None = None
 
     def _drive_space(self):
         """The space of the potential the coupling compares (None without EP)."""
@@ -119,12 +127,16 @@ def build(cfg: Config, comm=MPI.COMM_WORLD, timer: Timer | None = None) -> Simul
     """Mesh, models, coupling, recorder and imposed pathologies of the scene ``cfg``
     (collective)."""
     timer = timer or Timer(comm)
+    progress = Progress(comm, min_interval_s=PROGRESS_INTERVAL_S)
     physics = set(cfg.scene.physics)
     pathologies = pathology.configured(cfg)
+    progress.begin("meshing", what=f"({cfg.geometry.kind}; a first run on this mesh meshes "
+                   "with gmsh, later ones read meshes/)")
     with timer.phase("geometry"):
         domain = mesh.build(cfg.geometry, comm)
         for p in pathologies:
             domain = p.retag(domain)
+    progress.begin("setting up", what="(models and forms; a first run compiles the forms)")
     with timer.phase("setup"):
         ep = integrator = mechanics = contact = None
         if "ep" in physics:
@@ -142,7 +154,7 @@ def build(cfg: Config, comm=MPI.COMM_WORLD, timer: Timer | None = None) -> Simul
         coupling = StaggeredCoupling(cfg, comm, has_ep=ep is not None)
         recorder = Recorder(cfg, domain, ep, mechanics, contact)
     return Simulation(cfg, comm, timer, domain, coupling, recorder, ep, integrator,
-                      mechanics, contact, pathologies)
+                      mechanics, contact, pathologies, progress=progress)
 
 
 def _self_contact(cfg: Config, domain, spaces, pathologies, timer):
@@ -276,16 +288,20 @@ def _run_in(sim: Simulation, output: RunOutput, window: dict) -> dict:
     cfg, comm, timer, recorder = sim.cfg, sim.comm, sim.timer, sim.recorder
     t_start, origin = window["t_start"], window["origin"]
     stop = lambda: signals.stop_requested(comm)  # noqa: E731 -- collective
+    progress = sim.progress or Progress(comm)
     if t_start < origin - 1e-12:     # the EP warm-up: from 0, or continued from a checkpoint
+        progress.begin("warm-up", t_start, origin, "(EP alone, stored and reused)")
         with timer.phase("warmup"):
             if window["restart"] is None:
-                window["warmup"] = warm_up(cfg, sim.integrator, sim.domain.mesh, comm)
+                window["warmup"] = warm_up(cfg, sim.integrator, sim.domain.mesh, comm,
+                                           progress)
             else:
-                advance_ep(sim.integrator, origin, cfg.ep.dt_s, comm)
+                advance_ep(sim.integrator, origin, cfg.ep.dt_s, comm, progress)
                 window["warmup"] = {"reused": False, "continued_from_s": t_start}
         window["t_start"] = t_start = origin
         sim.integrator.activation.reset()  # activation times of the coupled window only
     if sim.mechanics is not None and sim.pathologies:   # e.g. a load imposed before it
+        progress.begin("preparing", what=f"({', '.join(p.name for p in sim.pathologies)})")
         with timer.phase("mechanics"):
             for p in sim.pathologies:
                 p.prepare(sim.mechanics, t_start, first=t_start <= origin + 1e-12)
@@ -293,6 +309,7 @@ def _run_in(sim: Simulation, output: RunOutput, window: dict) -> dict:
         raise signals.StopRequested(t_start)
 
     recorder.open(output)
+    progress.begin("window", t_start, cfg.time.end_time_s, min_interval_s=0.0)  # every output
     grid = output_times(cfg, origin)
     times = grid[grid > t_start + 1e-12]
     t, report = t_start, None
@@ -314,7 +331,8 @@ def _run_in(sim: Simulation, output: RunOutput, window: dict) -> dict:
                 save(output.path("checkpoint"), sim, t, {"output_origin_s": origin})
         steps = sim.integrator.steps if sim.integrator is not None \
             else sim.mechanics.stats()["steps"]
-        output.progress(t, cfg.time.end_time_s, steps, recorder.progress_note(), t_start)
+        progress.update(t, f"steps {steps}" + (f" | {recorder.progress_note()}"
+                                               if recorder.progress_note() else ""))
         if t_next < times[-1] and stop():
             raise signals.StopRequested(t)
     with timer.phase("checkpoint"):
@@ -419,7 +437,7 @@ def _summary(sim: Simulation, results: dict, window, warmup_info, restart) -> di
 
 
 # --------------------------------------------------------------------------------------------
-# Checkpoint files: the simulation's state() on disk (io/checkpoint.py is the format).
+# Checkpoint files: the simulation's state() on disk (io/checkpoint/ is the format).
 def save(folder, sim: Simulation, t: float, extra_meta: dict | None = None) -> None:
     """:meth:`Simulation.state` at ``t`` as the checkpoint ``folder``, readable on any rank
     count. ``extra_meta``: keys of the run passed through to meta.json (``output_origin_s``)."""

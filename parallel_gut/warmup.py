@@ -42,26 +42,30 @@ def _warmup_folder(cfg: Config, ranks: int | None = None) -> Path:
     return mesh_dir().parent / "checkpoints" / f"warmup-{digest}"
 
 
-def advance_ep(integrator, t_end: float, dt_s: float, comm) -> None:
+def advance_ep(integrator, t_end: float, dt_s: float, comm, progress=None) -> None:
     """The EP ``integrator`` alone (the warm-up) to ``t_end``, in chunks of
     :data:`WARMUP_CHUNK_STEPS` steps of ``dt_s`` (fixed chunk ends k * chunk, so a run
     continued from a chunk end steps alike) with a stop check between them; raises
     :class:`signals.StopRequested` at the end of a chunk when the ranks agreed to stop; the
-    integrator's state holds the state reached. Collective."""
+    integrator's state holds the state reached. ``progress``: an
+    :class:`~parallel_gut.io.progress.Progress` told of each chunk. Collective."""
     chunk = WARMUP_CHUNK_STEPS * dt_s
     while integrator.t < t_end - 1e-12:
         k = np.floor(integrator.t / chunk + 1e-9) + 1
         integrator.advance(min(k * chunk, t_end))
+        if progress is not None:
+            progress.update(integrator.t, f"steps {integrator.steps}")
         if integrator.t < t_end - 1e-12 and signals.stop_requested(comm):
             integrator.sync()
             raise signals.StopRequested(integrator.t)
     integrator.sync()
 
 
-def warm_up(cfg: Config, integrator, mesh, comm) -> dict:
+def warm_up(cfg: Config, integrator, mesh, comm, progress=None) -> dict:
     """EP alone from 0 to ``warmup.duration_s`` on ``mesh``: loaded from its checkpoint if
     one exists for the same mesh, EP parameters and duration (written on any rank count),
-    else computed and stored. Returns the summary's ``warmup`` entry."""
+    else computed (``progress`` told of it, :func:`advance_ep`) and stored. Returns the
+    summary's ``warmup`` entry."""
     folder = _warmup_folder(cfg)
     if cfg.warmup.reuse:
         for candidate in (folder, _warmup_folder(cfg, ranks=comm.size)):
@@ -74,7 +78,8 @@ def warm_up(cfg: Config, integrator, mesh, comm) -> dict:
                 arrays, meta = integrator.checkpoint()
                 checkpoint.save(folder, comm, arrays, meta, mesh=mesh)
             return {"reused": True, "folder": str(folder)}
-    advance_ep(integrator, cfg.warmup.duration_s, cfg.ep.dt_s, comm)  # stop checks between
+    advance_ep(integrator, cfg.warmup.duration_s, cfg.ep.dt_s, comm,  # stop checks between
+               progress)
     integrator.sync()
     if cfg.warmup.reuse:
         arrays, meta = integrator.checkpoint()

@@ -50,7 +50,8 @@ def _run_and_signal(args, cwd, sig, *, ranks=1, when="progress", second_after=No
     start = time.monotonic()
     try:
         while not (Path(when).is_dir() if isinstance(when, Path)
-                   else any(ln.startswith("t = ") for ln in out.read_text().splitlines())):
+                   else any(ln.startswith("window ") and " t = " in ln
+                                    for ln in out.read_text().splitlines())):
             if proc.poll() is not None or time.monotonic() - start > timeout:
                 raise AssertionError(f"run ended or hung before the signal:\n{err.read_text()}")
             time.sleep(0.02)

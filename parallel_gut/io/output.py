@@ -1,4 +1,5 @@
-"""Everything a run writes: fields (XDMF), probes.csv, summary.json, progress lines.
+"""Everything a run writes: fields (XDMF), probes.csv, summary.json (progress lines:
+:mod:`parallel_gut.io.progress`).
 
 A run writes into ``DIR.partial`` and renames it to ``DIR`` only when it completes, so an
 output directory is never left half-written and an earlier complete run in ``DIR`` survives
@@ -17,7 +18,6 @@ import json
 import math
 import os
 import shutil
-import time
 from pathlib import Path
 
 import numpy as np
@@ -150,7 +150,6 @@ class RunOutput:
         self._xdmf = None
         self._fields = []
         self._csv = {}           # probe tables by file name (rank 0)
-        self._t0 = time.perf_counter()
         check_writable(self.final, comm)
         error = None
         if comm.rank == 0:
@@ -212,18 +211,6 @@ class RunOutput:
             except OSError as err:
                 error = _describe(err)
         _agree(self.comm, error, self._failed(f"{name} at t = {t:g} s"))
-
-    # progress ---------------------------------------------------------------------------
-    def progress(self, t: float, t_end: float, steps: int, extra: str = "",
-                 t_start: float = 0.0) -> None:
-        """One line: simulated time, steps, wall time, ETA (from the progress since
-        ``t_start``, the time the run started at)."""
-        if self.comm.rank != 0:
-            return
-        wall = time.perf_counter() - self._t0
-        eta = wall / (t - t_start) * (t_end - t) if t > t_start else float("nan")
-        print(f"t = {t:8.3f} / {t_end:g} s | steps {steps:6d} | wall {wall:8.1f} s | "
-              f"ETA {eta:7.1f} s{(' | ' + extra) if extra else ''}", flush=True)
 
     # end --------------------------------------------------------------------------------
     def _close(self) -> None:
