@@ -63,6 +63,7 @@ def _tied_rest_gaps(sets):
     return gaps, penalty.h
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_the_tied_strip_is_the_same_on_two_meshes():
     """The tie bridges the band's walls where they are within tie_gap_cm at rest, on any
@@ -118,6 +119,8 @@ def _run_contracting_limb(shared_tmp, name, adhesion: bool):
     return summary, _facing_motion(summary, last)
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(600)
 @pytest.mark.mpi(min_size=2)
 def test_adhesion_tie_one_and_two_ranks_agree():
     """The adhesion scene's mechanics, limb A contracting in y = 2-6 cm against the tied
@@ -146,6 +149,8 @@ def test_adhesion_tie_one_and_two_ranks_agree():
     assert np.allclose(u1, u2, rtol=1e-6, atol=1e-8)
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(600)
 @pytest.mark.mpi
 def test_adhesion_band_stays_in_contact_while_healthy_walls_separate(mpi_tmp_path):
     """Limb A contracts in y = 2-6 cm. Without adhesion its facing wall pulls away from limb

@@ -98,6 +98,7 @@ def _hostile_run(key: str, value: str, ranks: int) -> None:
         _check_outcome(result, key, out)
 
 
+@pytest.mark.slow
 @settings(max_examples=20, deadline=None, database=None,
           suppress_health_check=[HealthCheck.too_slow])
 @given(key=st.sampled_from(KEYS), value=st.sampled_from(HOSTILE))
@@ -105,6 +106,7 @@ def test_hostile_value_on_a_random_key(key, value):
     _hostile_run(key, value, ranks=1)
 
 
+@pytest.mark.slow
 @pytest.mark.serial
 @settings(max_examples=4, deadline=None, database=None,
           suppress_health_check=[HealthCheck.too_slow])
@@ -273,7 +275,7 @@ def _run_with_file_size_limit(args, cwd, limit: int, ranks: int = 1):
                                                                 (limit, limit)))
 
 
-@pytest.mark.parametrize("ranks", [1, pytest.param(2, marks=pytest.mark.serial)])
+@pytest.mark.parametrize("ranks", [1, pytest.param(2, marks=[pytest.mark.serial, pytest.mark.slow])])
 def test_a_full_disk_during_the_run_keeps_the_earlier_results(tmp_path, ranks):
     """The probe tables outgrow the limit mid-run (1000 lumen probes, 20 KB per line; the
     traces, a line per EP step, fill first): exit 2, one error line naming the file and the
@@ -363,6 +365,7 @@ INJECT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 @pytest.mark.serial
 @pytest.mark.parametrize("where,kind", [("build", "bug"), ("loop", "bug"), ("loop", "input"),
                                         ("loop", "disk")])

@@ -101,6 +101,7 @@ def test_a_failed_run_leaves_the_previous_output_and_no_partial(tmp_path):
     assert not (out / "half.txt").exists()
 
 
+@pytest.mark.slow
 def test_form_compiler_log_is_quiet_unless_verbose(tmp_path):
     """A first run (empty JIT cache) prints one line of ours about compiling, none of the
     compiler's build log; -v shows the build log."""

@@ -290,6 +290,7 @@ def test_partner_tangent_in_a_mixed_space():
     assert res.newton_its <= 3  # exact Newton
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_loop_without_partner_tangent_reaches_the_same_state():
     """The own-side tangent alone (no partner refresh): the same loop (search before each

@@ -60,6 +60,7 @@ def test_one_and_two_ranks_agree(scheme):
     assert np.allclose(glob, serial_glob, rtol=1e-8, atol=1e-8)
 
 
+@pytest.mark.slow
 def test_slow_wave_frequency_falls_along_the_tube(tmp_path):
     """epsilon_i falls with s, so the ICC oscillates more slowly distally; the slow waves
     on a healthy tube have a period that grows along s, within the 4-7 cycles/min of gut

@@ -16,6 +16,8 @@ from parallel_gut.io.probes import PointProbes
 from parallel_gut.mechanics.constriction import closure_profile, strangulation_ranges
 from parallel_gut.recorder import PENETRATION_TOLERANCE_H, probe_points_at_s
 
+pytestmark = pytest.mark.slow     # every test here solves a scene: not in the quick tier
+
 # the muscle of the first pre-strangulation zone (s = 4.5 - 6 cm) and its surroundings
 # contracts, as a slow wave does there
 MECHANICS_ONLY = ["scene.physics=['mechanics','contact']", "mechanics.prescribed.s_start_cm=3.5",
@@ -77,6 +79,7 @@ def hernias():
     return out
 
 
+@pytest.mark.timeout(900)
 @pytest.mark.parametrize("scene", ["hernia-moderate", "hernia-severe"])
 def test_ring_closes_the_lumen_by_contact(hernias, scene):
     """Where the jaws are fully closed, most of the lumen wall is pressed on the facing half
@@ -93,6 +96,7 @@ def test_ring_closes_the_lumen_by_contact(hernias, scene):
     assert stats["max_penetration_cm"] <= PENETRATION_TOLERANCE_H * stats["h_cm"]
 
 
+@pytest.mark.timeout(900)
 def test_severe_presses_the_closed_lumen_harder(hernias):
     """The tighter ring of the severe case: higher mean contact pressure in the zone."""
     mean = {scene: float(np.mean(h["points"]["pressure"][h["points"]["pressure"] > 0]))
@@ -102,6 +106,7 @@ def test_severe_presses_the_closed_lumen_harder(hernias):
     assert pressed["hernia-severe"] > pressed["hernia-moderate"], pressed
 
 
+@pytest.mark.timeout(900)
 def test_severe_pre_strangulation_motion_reduced(hernias):
     """The same prescribed contraction moves paper_1 (pre-strangulation zone) markedly less
     with the abdomen holding the herniated loop (measured: 0.13 against 0.235 cm, x 0.55;
@@ -112,6 +117,7 @@ def test_severe_pre_strangulation_motion_reduced(hernias):
     assert severe <= 0.7 * moderate, (severe, moderate)
 
 
+@pytest.mark.timeout(1500)
 @pytest.mark.mpi(min_size=2)
 def test_hernia_one_and_two_ranks_agree():
     """The severe hernia's mechanics (ring closure with both contact pairs and the abdominal

@@ -22,6 +22,7 @@ def test_hertz_formulas_are_consistent():
     assert 1 / E_star == pytest.approx(0.91 / 7000.0 + 0.7975 / 70000.0)
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_coarse_hertz_run_lands_near_the_analytic_pressure(mpi_tmp_path):
     """h = 0.06 cm (about 4 contact facets across the half-width), augmented Lagrangian.

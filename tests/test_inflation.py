@@ -78,6 +78,7 @@ def _ladder(element, levels):
         length_cm=0.7), MPI.COMM_WORLD) for n, h in levels]
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 @pytest.mark.parametrize("element,levels,rate,finest_ur,finest_l2", [
     # measured: L2 errors 11.8, 3.37, 0.93 %, rates 1.80, 1.86; u_r at the lumen -0.80 %

@@ -259,6 +259,7 @@ def _volume_defect(n, element):
     return mech.volume_change()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("element,sizes,rate", [("P1-P1", (4, 8, 16), 0.9),
                                                 ("P2-P1", (4, 8), 1.6)])
 def test_incompressibility_improves_under_refinement(element, sizes, rate):
@@ -415,6 +416,7 @@ def _u_residual_sum(mech) -> np.ndarray:
     return total
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_adhesion_springs_act_on_the_adhesion_zone_only():
     """Rigid translation of a slab whose cells with 1 <= s <= 2 are tagged 'adhesion': the
@@ -432,6 +434,7 @@ def test_adhesion_springs_act_on_the_adhesion_zone_only():
     assert np.allclose(reaction, cfg.robin.eta_adhesion_kPa_cm * 4.0 * u0, rtol=1e-12, atol=0)
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_lumen_pressure_resultant():
     """Follower pressure p0 on the lumen at u = 0: the resultant int p0 N dA over the open

@@ -12,6 +12,7 @@ from parallel_gut import config
 from parallel_gut import simulation
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_mechanics_activation_scene(mpi_tmp_path):
     cfg = config.load("mechanics-activation", ["time.end_time_s=2.0", "time.output_interval_s=1.0"])

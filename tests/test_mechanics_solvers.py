@@ -71,6 +71,7 @@ def test_fast_default_and_legacy_preset_give_the_same_answer():
     assert fast_setups < legacy_setups, (fast_setups, legacy_setups)
 
 
+@pytest.mark.slow
 def test_fieldsplit_iterations_grow_at_most_1_3x_under_refinement():
     """BoomerAMG fieldsplit ("fieldsplit-legacy": Schur lower, BoomerAMG on u, -zeta L -
     M_p/(2 mu) with SOR on S, FGMRES to 1e-8): outer FGMRES iterations per Newton step on a
@@ -107,6 +108,7 @@ def _u_tube_probe_values(comm):
             mech.max_displacement(), report)
 
 
+@pytest.mark.slow
 @pytest.mark.mpi(min_size=2)
 def test_one_and_two_ranks_agree(petsc_tight):
     """The U-tube with a contraction band, default (fieldsplit) solver: displacement and
@@ -175,6 +177,7 @@ class SpringContact:
         self.al_updates = int(arrays["spring_updates"][0])
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_contact_hooks():
     """The contact residual enters the problem (same answer as the equivalent Robin springs),
@@ -219,6 +222,7 @@ def _self_contact(domain, cfg, spaces):
                        jacobian_numbering=spaces.displacement_jacobian_numbering())
 
 
+@pytest.mark.slow
 def test_contact_with_partner_tangent_keeps_newton_quadratic():
     """The U-tube inflated by a lumen pressure until the facing walls of the two limbs touch,
     with parallel_gut.contact.SelfContact built on the mechanics' displacement space: the
@@ -270,6 +274,8 @@ def _resident_MiB() -> float:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(600)
 @pytest.mark.mpi
 def test_repeated_contact_solves_do_not_grow_memory():
     """A run's memory must not grow with its number of solves. The U-tube inflated into
@@ -327,6 +333,8 @@ def _inflated_into_contact(comm, preset="fieldsplit"):
             np.array(stats["contact_force"]), stats["smallest_gap_cm"], stats["active_points"])
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(900)
 @pytest.mark.mpi(min_size=2)
 def test_self_contact_on_the_u_tube_one_and_two_ranks_agree(petsc_tight):
     """The U-tube inflated into self-contact (mesentery springs, pairing iteration, partner
@@ -344,6 +352,8 @@ def test_self_contact_on_the_u_tube_one_and_two_ranks_agree(petsc_tight):
     assert abs(gap1 - gap2) < 1e-8
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(600)
 def test_self_contact_fast_default_and_legacy_preset_agree():
     """The U-tube inflated into self-contact (pairing rounds, partner tangent added into the
     Jacobian's grown pattern, P = J + M_p following it): the default preset and the legacy

@@ -130,6 +130,7 @@ def _script(args, cwd, ranks=1, timeout=300):
                           env=child_env(), capture_output=True, text=True, timeout=timeout)
 
 
+@pytest.mark.slow
 @pytest.mark.serial
 @pytest.mark.parametrize("written, read", [(2, 1), (1, 2), (2, 3)])
 def test_saved_values_come_back_at_the_same_dofs_on_another_partition(tmp_path, written, read):
@@ -172,6 +173,8 @@ def _first_activations(folder) -> np.ndarray:
                     dtype=float)
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(900)
 @pytest.mark.serial
 @pytest.mark.parametrize("scene, written, continued", [
     ("mesentery", 2, 1), ("mesentery", 1, 2), ("mesentery", 2, 4),
@@ -203,6 +206,8 @@ def test_a_restart_on_another_rank_count_equals_the_uninterrupted_run(runs, scen
                                rtol=0, atol=1e-8)
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(900)
 @pytest.mark.serial
 def test_the_warm_up_is_stored_once_for_every_rank_count(runs):
     _, done = runs
@@ -231,6 +236,7 @@ STAGES = {"files": ("checkpoint", 1.0),       # new rank files written, no meta.
           "swapped": ("checkpoint", 2.0)}     # new one in place, old one not yet removed
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stage", sorted(STAGES))
 def test_a_run_killed_during_a_checkpoint_write_restarts(tmp_path, cable, stage):
     out = tmp_path / "killed"
@@ -248,6 +254,7 @@ def test_a_run_killed_during_a_checkpoint_write_restarts(tmp_path, cable, stage)
     _assert_continues(tmp_path / "resumed", cable, 1e-10)
 
 
+@pytest.mark.slow
 @pytest.mark.serial
 def test_a_two_rank_run_killed_during_a_checkpoint_write_restarts(tmp_path, cable):
     out = tmp_path / "killed"
@@ -261,6 +268,7 @@ def test_a_two_rank_run_killed_during_a_checkpoint_write_restarts(tmp_path, cabl
     _assert_continues(tmp_path / "resumed", cable, 1e-8)
 
 
+@pytest.mark.slow
 def test_a_damaged_checkpoint_falls_back_to_the_one_before(tmp_path, cable):
     """A rank file whose size differs from the one meta.json records (truncated, damaged)
     makes the checkpoint incomplete: the restart says so and uses .previous; with no
@@ -306,6 +314,7 @@ def _loop_script(folder: str) -> None:
         print(f"saved {i}", flush=True)
 
 
+@pytest.mark.slow
 def test_checkpoint_writes_killed_at_random_times_leave_a_consistent_one(tmp_path):
     """Six processes, each SIGKILLed at a random time while it writes checkpoints (each
     write slowed down by the test hook): the checkpoint left is always complete, holds one
@@ -344,6 +353,7 @@ def test_checkpoint_writes_killed_at_random_times_leave_a_consistent_one(tmp_pat
 
 # --------------------------------------------------------------------------------------------
 # Another mesh or scene
+@pytest.mark.slow
 @pytest.mark.parametrize("change, message", [
     (["geometry.slab.cells_along=50"], "another mesh"),
     (["scene.name=other"], "scene 'ep-cable'")])

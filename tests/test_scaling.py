@@ -80,6 +80,7 @@ def strong_study(tmp_path_factory):
     return folder
 
 
+@pytest.mark.slow
 @pytest.mark.serial
 @pytest.mark.parametrize("ranks", [1, 2])
 def test_phases_are_the_log_view_events_with_the_same_counts_and_nested(strong_study, ranks):
@@ -231,6 +232,7 @@ def _coupled(summary):
     return sum(v["wall_s"] for k, v in stages.items() if k.startswith("coupled."))
 
 
+@pytest.mark.slow
 @pytest.mark.serial
 def test_strong_template_and_collect(strong_study):
     out = strong_study / "study"
@@ -263,6 +265,8 @@ def test_strong_template_and_collect(strong_study):
     assert two["agreement"]["peak_displacement_rel"] < 1e-5
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(600)
 @pytest.mark.serial
 def test_weak_template_meshes_and_efficiency(tmp_path, slurm):
     env, state = slurm
@@ -284,6 +288,7 @@ def test_weak_template_meshes_and_efficiency(tmp_path, slurm):
     assert study["krylov_growth_per_dof_doubling"] == [pytest.approx((k2 / k1) ** (1 / doublings))]
 
 
+@pytest.mark.slow
 @pytest.mark.serial
 def test_sweep_template_one_task_per_line_and_one_report(tmp_path, slurm):
     env, state = slurm

@@ -97,6 +97,7 @@ def _assert_stopped(status, stderr, folder, end_time):
     return summary
 
 
+@pytest.mark.slow
 @pytest.mark.serial
 def test_sigusr1_to_mpirun_stops_two_ranks_and_the_restart_continues_exactly(tmp_path):
     stopped = tmp_path / "stopped"
@@ -115,6 +116,7 @@ def test_sigusr1_to_mpirun_stops_two_ranks_and_the_restart_continues_exactly(tmp
     _assert_pieces_equal_whole([stopped, tmp_path / "resumed"], tmp_path / "whole")
 
 
+@pytest.mark.slow
 def test_sigterm_to_the_rank_inside_the_warm_up(tmp_path):
     """SIGTERM straight to the (single) rank while the EP warm-up runs: the stop comes at the
     end of a chunk of EP steps, and the restart finishes the warm-up, then the window."""
@@ -136,6 +138,7 @@ def test_sigterm_to_the_rank_inside_the_warm_up(tmp_path):
     _assert_pieces_equal_whole([tmp_path / "resumed"], tmp_path / "whole")
 
 
+@pytest.mark.slow
 def test_a_second_signal_aborts_at_once_and_the_last_checkpoint_restarts(tmp_path):
     """Coupled steps of 80 EP steps: the second SIGTERM comes while the run is still
     finishing its step after the first, and ends the process; the checkpoint of t = 8 s
@@ -238,6 +241,7 @@ exit 75
     assert "--restart results/pg-4242.cont2/checkpoint" in results[-1].stderr
 
 
+@pytest.mark.slow
 def test_sbatch_template_continues_a_real_run_after_the_signal(tmp_path):
     """srun stand-in that runs the command (one rank) and, the first time, sends it SIGUSR1
     at its first progress line as SLURM does before the time limit: the job requeues once

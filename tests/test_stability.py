@@ -106,6 +106,7 @@ def _assert_failed_cleanly(result, out, step, quantity, time_s, good_s):
     return summary
 
 
+@pytest.mark.slow
 def test_nan_in_the_reaction_stops_cleanly_and_the_checkpoint_restarts(tmp_path, cli):
     """A reaction that returns NaN from t = 1 s: the reaction's own check refuses the step
     (sub-stepping cannot help), the run ends at the last good output (1.0 s), and the
@@ -133,6 +134,7 @@ def test_inf_after_an_ep_step_is_caught_by_the_guard(tmp_path):
     _assert_failed_cleanly(result, out, "ep", "smc_recovery", 1.0, 0.9)
 
 
+@pytest.mark.slow
 @pytest.mark.serial
 def test_nan_on_one_rank_stops_every_rank_cleanly(tmp_path):
     """The NaN appears on rank 1 only: the collective check stops both ranks alike."""
@@ -148,6 +150,7 @@ def test_nan_on_one_rank_stops_every_rank_cleanly(tmp_path):
     assert (out / "checkpoint" / "meta.json").exists()
 
 
+@pytest.mark.slow
 def test_mechanics_divergence_is_a_clean_numerical_failure(tmp_path, cli):
     """Newton limited to 2 iterations and 2 cut-backs cannot reach the first coupled step:
     MechanicsDivergence (a NumericalFailure) ends the run with exit 3 at t = 101 s, and the
@@ -181,6 +184,7 @@ def _first_activation(folder):
             summary["results"]["ep"]["reaction"])
 
 
+@pytest.mark.slow
 def test_reaction_substeps_at_dt_1_and_stays_close_to_dt_0p1(tmp_path, cli):
     """At dt = 1 s one RK4 half-step (0.5 s) is beyond the stability limit (the unguarded
     code overflowed): the reaction is sub-stepped, the run stays finite, and the wave
@@ -222,6 +226,7 @@ def test_jacobian_norm_bound_bounds_the_reaction_jacobian():
 
 # --------------------------------------------------------------------------------------------
 # Model violations
+@pytest.mark.slow
 def test_interpenetration_is_flagged_and_the_default_is_not(tmp_path, cli):
     """penalty_scale = 0.01 lets the facing walls cross (about 6 % of h at 101 s): exit 0,
     one warning line, results.violations names it; the default scene has no violation."""
