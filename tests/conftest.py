@@ -8,8 +8,10 @@ Tiers (markers declared in pyproject.toml, ``[tool.pytest.ini_options]``):
   ``mpi(min_size=2)`` ones run only there;
 * ``serial``: tests that start processes of their own (a CLI run under ``mpirun``, a job
   template, a script) and so must run once, from a one-rank session: skipped, with the
-  reason, in an MPI session of more than one rank (:func:`pytest_runtest_setup`);
-* ``slow``: the long ones, left out of ``make test-quick`` (``-m "not slow"``).
+  reason, in an MPI session of more than one rank (:func:`pytest_collection_modifyitems`);
+* ``slow``: the long ones (a scene solved, several CLI runs, runs that start ``mpirun``),
+  chosen from measured durations: left out of ``make test-quick``, which runs
+  ``-m "not slow"`` serially, then ``-m "mpi and not slow"`` on 2 ranks.
 
 A per-test timeout (pytest-timeout) is set in pyproject.toml; the known long tests carry a
 longer ``@pytest.mark.timeout``. A shared temporary folder under MPI is pytest-mpi's
