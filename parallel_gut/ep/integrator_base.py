@@ -84,8 +84,16 @@ class IntegratorBase:
         return self.timer.total(PHASE)
 
 
+#: relative change of the TS shift (~ 1/dt) below which the operator shift*M + K is kept:
+#: the step that ends on an output or mechanics time is dt up to round-off, and rebuilding
+#: the operator for it (and so the CG preconditioner) cost a PCSetUp at most steps
+SHIFT_RTOL = 1e-10
+
+
 class LinearPart:
-    """F = M xdot + K x and its Jacobian shift*M + K, rebuilt only when the shift changes."""
+    """F = M xdot + K x and its Jacobian shift*M + K, rebuilt only when the shift changes
+    (by more than :data:`SHIFT_RTOL`: the residual keeps the exact shift, so a Newton step
+    of this linear problem on an operator 1e-10 off converges to the same solution)."""
 
     def __init__(self, ep: Electrophysiology):
         self.M, self.K = ep.M, ep.K
@@ -97,7 +105,7 @@ class LinearPart:
         self.K.multAdd(x, f, f)
 
     def ijacobian(self, ts, t, x, xdot, shift, A, P):
-        if shift != self._shift:
+        if self._shift is None or abs(shift - self._shift) > SHIFT_RTOL * abs(self._shift):
             same = PETSc.Mat.Structure.SAME_NONZERO_PATTERN
             self.K.copy(A, structure=same)
             A.axpy(shift, self.M, structure=same)
