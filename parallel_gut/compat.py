@@ -70,6 +70,22 @@ def write_meshtags(xdmf, tags, mesh) -> None:
         xdmf.write_meshtags(tags)
 
 
+def has_vtx() -> bool:
+    """Whether this dolfinx writes VTX (ADIOS2) files: ``dolfinx.io.VTXWriter`` exists only in
+    a dolfinx built with ADIOS2 (Debian 13's 0.9; not Debian 12's 0.5.2)."""
+    import dolfinx.io
+    return hasattr(dolfinx.io, "VTXWriter")
+
+
+def vtx_writer(comm, path, functions):
+    """A VTX writer (``write(t)``, ``close()``) of ``functions``, all on one Lagrange element,
+    into the folder ``path`` (``.bp``). The BP4 engine: ParaView's ADIOS2VTXReader reads it
+    in every version that has the reader (BP5, ADIOS2's newer default, only in recent ones).
+    Only call where :func:`has_vtx`."""
+    from dolfinx.io import VTXWriter  # pragma: no cover - exercised inside the Debian 13 root
+    return VTXWriter(comm, str(path), list(functions), engine="BP4")
+
+
 def petsc_vec(u: fem.Function) -> PETSc.Vec:
     """The ghosted PETSc vector behind a Function."""
     return u.x.petsc_vec if NEW_API else u.vector

@@ -1,7 +1,8 @@
 """What a scene records at each output time, and the results it reports at the end.
 
-The :class:`Recorder` owns the probes (point values of u_s, u and p), the XDMF field list, the
-mechanics/contact diagnostics history (at outputs) and the peaks of |u|, of the contact
+The :class:`Recorder` owns the probes (point values of u_s, u and the paper's pressure
+p + 2 mu J_a), the field file (:class:`parallel_gut.fields.FieldSet`, only when
+``output.fields``), the mechanics/contact diagnostics history (at outputs) and the peaks of |u|, of the contact
 pressure and force and the smallest gap (over every mechanics solve:
 :meth:`Recorder.sample_peaks`). It reads the models through their public outputs and hands
 the numbers to :class:`parallel_gut.io.output.RunOutput`, the only writer; :meth:`results`
@@ -26,6 +27,7 @@ from __future__ import annotations
 import numpy as np
 from dolfinx import fem
 
+from parallel_gut import fields as field_file
 from parallel_gut.config import Config
 from parallel_gut.io.probes import PointProbes
 from parallel_gut.mechanics import pressure
@@ -91,13 +93,15 @@ class Recorder:
         self.ep, self.mechanics, self.contact = ep, mechanics, contact
         self.names, self.points, self.s_probes = probe_points(domain, cfg)
         self.probes = PointProbes(domain.mesh, self.points, self.names)
-        self.fields, self._quantities = [], []
+        field_file.resolve_format(cfg.output.format)  # an unwritable format fails at build
+        #: the field file's Functions (None: the run writes no fields and computes none)
+        self.fields = field_file.FieldSet(cfg, domain, ep, mechanics, contact) \
+            if cfg.output.fields else None
+        self._quantities = []
         if ep is not None:
-            self.fields.append(ep.smc_potential)
             self._quantities.append(("smc_potential",
                                      lambda: self.probes.evaluate(ep.smc_potential)))
         if mechanics is not None:
-            self.fields += mechanics.output_functions()
             self._quantities.append(("u", lambda: self.probes.evaluate(
                 mechanics.displacement_out)))
             # the paper's hydrostatic pressure p + 2 mu (mechanics/pressure.py)
@@ -119,8 +123,8 @@ class Recorder:
 
     def open(self, output) -> None:
         """Start the run's field and probe files (and traces.csv: :meth:`trace`)."""
-        if self.cfg.output.fields:
-            output.open_fields(self.domain.mesh, self.fields)
+        if self.fields is not None:
+            output.open_fields(self.domain.mesh, self.fields.files(), self.fields.format)
         output.open_probes(self.columns)
         self._output = output
         if self.cfg.output.traces and self._quantities:
@@ -153,7 +157,9 @@ class Recorder:
         self.series.append(values)
         self.times.append(float(t))
         output.write_probes(t, values.ravel())
-        output.write_fields(t)
+        if self.fields is not None:
+            self.fields.update()
+            output.write_fields(t)
         if self.mechanics is not None:
             self.history.append(self._diagnostics(t, report))
         # a coupled output: one after the first mechanics solve

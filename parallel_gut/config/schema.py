@@ -527,7 +527,11 @@ class TimeConfig:
 
 @dataclass
 class OutputConfig:
-    fields: bool = _f(True, "write XDMF field files")
+    fields: bool = _f(True, "write the field file (docs/paraview.md: which field is which)")
+    format: str = _f("auto", "field file format: 'xdmf' (fields.xdmf/.h5, every field at P1, "
+                     "any dolfinx), 'vtx' (ADIOS2 fields.bp, the displacement at its own "
+                     "degree; needs a dolfinx with VTXWriter, e.g. 0.9), 'auto' (vtx where "
+                     "dolfinx has it, else xdmf)", choices=("auto", "xdmf", "vtx"))
     probes: list[Probe] = _f([], "point probes")
     lumen_probes: int = _f(0, "extra probes equally spaced along s on the wall (named "
                            "s<arc length>; they make the spatiotemporal maps)", min=0, max=1000)

@@ -238,11 +238,12 @@ class Penalty:
             "K0_kPa_per_cm": self.K0, "h_cm": self.h, "search_radius_cm": self.radius}
 
     def surface_data(self, s: int) -> dict:
-        """Owned contact points of surface 0 or 1: reference and current positions, gap,
-        pressure, paired flag, partner, normal (local arrays, not gathered)."""
+        """Owned contact points of surface 0 or 1: their local node (block) indices in V,
+        reference and current positions, gap, pressure, paired flag, partner, normal (local
+        arrays, not gathered)."""
         pts = self.surface.points[s]
         q = self.v2q[pts]
-        return {"X": self.surface.X[pts].copy(), "x": self.positions()[pts],
+        return {"nodes": pts.copy(), "X": self.surface.X[pts].copy(), "x": self.positions()[pts],
                 "gap": self.gap.x.array[q].copy(),
                 "pressure": self.pressure.x.array[q].copy(),
                 "paired": self.paired.x.array[q] > 0.5,

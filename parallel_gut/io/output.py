@@ -1,4 +1,4 @@
-"""Everything a run writes: fields (XDMF), probes.csv, summary.json, progress lines.
+"""Everything a run writes: fields (XDMF or VTX), probes.csv, summary.json, progress lines.
 
 A run writes into ``DIR.partial`` and renames it to ``DIR`` only when it completes, so an
 output directory is never left half-written and an earlier complete run in ``DIR`` survives
@@ -8,7 +8,7 @@ An output directory that cannot be written (no permission, read-only or full fil
 a file in the way) raises :class:`OutputError` naming the directory and the cause: up front
 (:func:`check_writable`, also called by the command line before the scene is built), and
 during the run, where the writes of one rank (probes.csv, summary.json on rank 0) or of all
-(XDMF fields) are agreed on by every rank so that all of them raise it together. The
+(the field files) are agreed on by every rank so that all of them raise it together. The
 partial directory is removed; an earlier complete ``DIR`` stays.
 """
 from __future__ import annotations
@@ -147,8 +147,7 @@ class RunOutput:
         self.comm = comm
         self.final = Path(out_dir)
         self.dir = self.final.with_name(self.final.name + ".partial")
-        self._xdmf = None
-        self._fields = []
+        self._writers = []       # field files: (writer, its Functions or None for VTX)
         self._csv = {}           # probe tables by file name (rank 0)
         self._t0 = time.perf_counter()
         check_writable(self.final, comm)
@@ -165,27 +164,42 @@ class RunOutput:
         return f"output directory {self.final}: writing {what} failed"
 
     # fields -----------------------------------------------------------------------------
-    def open_fields(self, mesh, functions, name: str = "fields.xdmf") -> None:
-        """XDMF time series of P1 ``functions`` (ParaView opens it on both stacks)."""
+    def open_fields(self, mesh, files: dict, fmt: str = "xdmf") -> None:
+        """Time series of Functions: ``files`` {name: Functions}, each an XDMF file (``fmt``
+        'xdmf': P1 or DG0 Functions, the mesh written once) or a VTX folder ('vtx': Functions
+        of one Lagrange element; parallel_gut/compat.py). ParaView opens both
+        (docs/paraview.md). Collective, as is :meth:`write_fields`."""
         from dolfinx.io import XDMFFile
-        error = None
-        try:
-            self._xdmf = XDMFFile(self.comm, str(self.dir / name), "w")
-            self._xdmf.write_mesh(mesh)
-        except (OSError, RuntimeError) as err:
-            error = _describe(err)
-        _agree(self.comm, error, self._failed(name), root=None)
-        self._fields = list(functions)
-
-    def write_fields(self, t: float) -> None:
-        if self._xdmf is not None:
+        from parallel_gut import compat
+        for name, functions in files.items():
             error = None
             try:
-                for f in self._fields:
-                    self._xdmf.write_function(f, t)
+                if fmt == "vtx":
+                    self._writers.append((compat.vtx_writer(self.comm, self.dir / name,
+                                                            functions), None))
+                else:
+                    xdmf = XDMFFile(self.comm, str(self.dir / name), "w")
+                    self._writers.append((xdmf, list(functions)))
+                    xdmf.write_mesh(mesh)
             except (OSError, RuntimeError) as err:
                 error = _describe(err)
-            _agree(self.comm, error, self._failed(f"the fields at t = {t:g} s"), root=None)
+            _agree(self.comm, error, self._failed(name), root=None)
+
+    def write_fields(self, t: float) -> None:
+        """The fields of :meth:`open_fields` at time ``t`` [s] (no-op without them)."""
+        if not self._writers:
+            return
+        error = None
+        try:
+            for writer, functions in self._writers:
+                if functions is None:
+                    writer.write(t)
+                else:
+                    for f in functions:
+                        writer.write_function(f, t)
+        except (OSError, RuntimeError) as err:
+            error = _describe(err)
+        _agree(self.comm, error, self._failed(f"the fields at t = {t:g} s"), root=None)
 
     # probes -----------------------------------------------------------------------------
     def open_probes(self, columns: list[str], name: str = "probes.csv") -> None:
@@ -227,9 +241,9 @@ class RunOutput:
 
     # end --------------------------------------------------------------------------------
     def _close(self) -> None:
-        if self._xdmf is not None:
-            self._xdmf.close()
-            self._xdmf = None
+        writers, self._writers = self._writers, []
+        for writer, _ in writers:
+            writer.close()
         for fh in self._csv.values():
             fh.close()
         self._csv = {}
@@ -284,13 +298,14 @@ class RunOutput:
 
     def abort(self, collective: bool = True) -> None:
         """Remove the partial directory after a failure (not collective). ``collective``:
-        the failure is every rank's, so the XDMF file (whose close is collective) is closed;
-        else it is left open -- a rank that failed alone must not wait in the close for
+        the failure is every rank's, so the field files (whose close is collective) are
+        closed; else they are left open -- a rank that failed alone must not wait in the close for
         ranks that wait elsewhere for it; the command line then ends them all -- and this
         rank removes the partial directory itself (rank 0 may not live to do it)."""
-        if not collective and self._xdmf is not None:
-            _UNCLOSED.append(self._xdmf)      # keep it alive: its destructor would close it
-            self._xdmf = None
+        if not collective and self._writers:
+            # keep them alive: their destructors would close them, collectively
+            _UNCLOSED.extend(writer for writer, _ in self._writers)
+            self._writers = []
         try:
             self._close()
         except Exception:
@@ -299,7 +314,7 @@ class RunOutput:
             shutil.rmtree(self.dir, ignore_errors=True)
 
 
-#: XDMF files of failed runs left open by :meth:`RunOutput.abort` (see there).
+#: Field files (XDMF, VTX) of failed runs left open by :meth:`RunOutput.abort` (see there).
 _UNCLOSED: list = []
 
 
