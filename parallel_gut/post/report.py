@@ -1,9 +1,11 @@
 """``python -m parallel_gut report DIR... [--out FILE.md]``: run directories -> Markdown.
 
 For each run: the key results of its summary.json and, from probes.csv, a spatiotemporal map
-per field sampled along the tract (probes named ``s<arc length>``): for ``pressure`` this is
-the simulated manometry of the paper's figures, for ``smc_potential`` the slow-wave map.
-Runs side by side get one comparison table.
+per field sampled along the tract (probes named ``s<arc length>``): for ``pressure`` (the
+paper's p + 2 mu J_a, mechanics/pressure.py) this is the simulated manometry of the paper's
+figures, for ``smc_potential`` the slow-wave map; and the probe curves. Runs side by side get
+one comparison table. The figures are named by scene (``<scene>-pressure.png``,
+``-smc_potential.png``, ``-probes.png``; numbered where a scene comes twice).
 """
 from __future__ import annotations
 
@@ -71,47 +73,69 @@ def along_tract(run: dict, field: str):
     return t, np.array([s for s, _ in picks]), values
 
 
+def _pyplot():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
 def _map_png(run: dict, field: str, label: str, out: Path):
     series = along_tract(run, field)
     if series is None:
         return None
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
     t, s, values = series
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+    fig, ax = plt.subplots(figsize=(7, 3.6), layout="constrained")
     mesh = ax.pcolormesh(t, s, values.T, shading="nearest", cmap="viridis")
     fig.colorbar(mesh, ax=ax, label=label)
     ax.set(xlabel="t [s]", ylabel="s along the tract [cm]",
            title=f"{run['summary'].get('scene', '?')}: {label}")
-    fig.savefig(out, dpi=110, bbox_inches="tight")
+    fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
 
 
+#: the probe-curve panels: (column suffix, axis label)
+CURVES = (("u_x", "u_x [cm]"), ("u_z", "u_z [cm]"), ("smc_potential", "smc_potential u_s [-]"))
+
+
 def _curves_png(run: dict, out: Path, probes=None):
-    """u_x and u_z against t at the named (non-``s``) probes: the paper's probe curves."""
+    """u_x, u_z and u_s against t at the named (non-``s``) probes: the paper's probe curves.
+    One legend for the three panels, beside them (never over the data)."""
     cols = run["columns"]
     names = sorted({c.rpartition(".")[0] for c in cols[1:] if c.endswith(".u_x")
                     and not c.startswith("s")})
     names = [n for n in names if probes is None or n in probes]
     if not names or len(run["data"]) < 2:
         return None
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
-    for ax, comp in zip(axes, ("u_x", "u_z", "smc_potential")):
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(CURVES), figsize=(13, 3.6), layout="constrained")
+    colours = dict(zip(names, plt.rcParams["axes.prop_cycle"].by_key()["color"] * 4))
+    for ax, (comp, label) in zip(axes, CURVES):
         for n in names:
             if f"{n}.{comp}" in cols:
                 t, values = sampled(run, [cols.index(f"{n}.{comp}")])
-                ax.plot(t, values[:, 0], label=n)
-        ax.set(xlabel="t [s]", ylabel=comp + (" [cm]" if comp.startswith("u") else " [-]"))
-    axes[0].legend()
+                ax.plot(t, values[:, 0], label=n, color=colours[n])
+        ax.set(xlabel="t [s]", ylabel=label)
+    axes[-1].legend(title="probe", loc="upper left", bbox_to_anchor=(1.02, 1.0),
+                    frameon=False)
     fig.suptitle(f"{run['summary'].get('scene', '?')}: probe curves")
-    fig.savefig(out, dpi=110, bbox_inches="tight")
+    fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def figure_stems(runs: list[dict]) -> list[str]:
+    """The file name stem of each run's figures: its scene, numbered in the order given
+    where a scene comes more than once (``mesentery-1``, ``mesentery-2``)."""
+    scenes = [run["summary"].get("scene", "run") for run in runs]
+    seen = {}
+    stems = []
+    for scene in scenes:
+        seen[scene] = seen.get(scene, 0) + 1
+        stems.append(f"{scene}-{seen[scene]}" if scenes.count(scene) > 1 else scene)
+    return stems
 
 
 ZONE_KEYS = [("peak_displacement_cm", "peak \\|u\\| [cm]"),
@@ -156,15 +180,15 @@ def write(folders, out_file: str | Path) -> Path:
             cells.append("–" if v is None else f"{v:.4g}")
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
-    for i, run in enumerate(runs):
+    for stem, run in zip(figure_stems(runs), runs):
         s = run["summary"]
         lines += [f"## {run['folder']} ({s.get('scene', '?')})", "", s.get("description", ""), ""]
-        for field, label in (("pressure", "manometry: p_paper = p + 2 mu [kPa]"),
+        for field, label in (("pressure", "manometry: p_paper = p + 2 mu J_a [kPa]"),
                              ("smc_potential", "u_s [-]")):
-            png = _map_png(run, field, label, img_dir / f"run{i}-{field}.png")
+            png = _map_png(run, field, label, img_dir / f"{stem}-{field}.png")
             if png is not None:
                 lines += [f"![{label}]({img_dir.name}/{png.name})", ""]
-        png = _curves_png(run, img_dir / f"run{i}-probes.png")
+        png = _curves_png(run, img_dir / f"{stem}-probes.png")
         if png is not None:
             lines += [f"![probe curves]({img_dir.name}/{png.name})", ""]
         lines += zone_table(s.get("results", {}).get("zones", {}))

@@ -233,33 +233,62 @@ def collect(folders, references=()) -> dict:
                             "record and memory figures are counts"}
 
 
-def plot(study: dict, out_png) -> None:
-    """Speed-up / efficiency, per-stage breakdown, mechanics events, Krylov per Newton
-    against dofs, contact records per rank, peak memory per rank."""
-    from parallel_gut.bench.common import pyplot
-    plt = pyplot()
+def _legend_below(ax, ncol: int = 2, below: float = 0.15) -> None:
+    """The axes' legend under its x axis labels (``below``: axes heights down from the
+    axes' bottom), off the data; constrained layout makes room."""
+    ax.legend(fontsize=8, ncol=ncol, loc="upper center", bbox_to_anchor=(0.5, -below),
+              frameon=False)
+
+
+def _mark_oversubscribed(ax, x, y, over) -> None:
+    """Ring the points of runs with more ranks than the machine has cores."""
+    x, y, over = np.asarray(x, float), np.asarray(y, float), np.asarray(over, bool)
+    if over.any():
+        ax.plot(x[over], y[over], "o", ms=13, mfc="none", mec="crimson", mew=1.5,
+                label="oversubscribed", zorder=5)
+
+
+def _rank_axis(ax, ranks) -> None:
+    ax.set_xscale("log", base=2)
+    ax.set_xticks(ranks, [str(n) for n in ranks])
+    ax.minorticks_off()
+    ax.set_xlabel("ranks")
+
+
+def _speedup_panel(ax, study, ranks, over) -> None:
     runs = study["runs"]
-    ranks = np.array([r["ranks"] for r in runs])
-    fig, axes = plt.subplots(2, 3, figsize=(15, 8.5))
-    ax = axes[0, 0]
     key = "speedup" if study["kind"] == "strong" else "efficiency"
     for measure, style in (("total", "o-"), ("coupled", "s-"), ("mechanics", "^-")):
-        ax.plot(ranks, [r[key][measure] or np.nan for r in runs], style, label=measure)
+        values = [r[key][measure] or np.nan for r in runs]
+        ax.plot(ranks, values, style, label=measure)
     ideal = ranks / ranks[0] if study["kind"] == "strong" else np.ones_like(ranks, float)
     ax.plot(ranks, ideal, "k--", lw=0.8, label="ideal")
-    ax.set(xlabel="ranks", ylabel="speed-up" if key == "speedup" else "weak efficiency",
+    _mark_oversubscribed(ax, ranks, [r[key]["total"] or np.nan for r in runs], over)
+    ax.set(ylabel="speed-up" if key == "speedup" else "weak efficiency",
            title=f"{study['kind']} scaling: {study['scene']} (timings)")
-    ax.legend(fontsize=8)
-    ax = axes[0, 1]
+    _rank_axis(ax, ranks)
+    _legend_below(ax, 3)
+
+
+def _bar_labels(runs, over) -> list[str]:
+    return [f"{r['ranks']}r{' *' if o else ''}\n{r['mechanics_dofs'] // 1000}k"
+            for r, o in zip(runs, over)]
+
+
+def _stage_panel(ax, runs, over) -> None:
     bottom = np.zeros(len(runs))
-    labels = [f"{r['ranks']}r\n{r['mechanics_dofs'] // 1000}k" for r in runs]
+    x = np.arange(len(runs))
     for stage in ("setup", "warmup", *COUPLED_STAGES):
         vals = np.array([r["stages_wall_s"].get(stage, 0.0) for r in runs])
-        ax.bar(labels, vals, bottom=bottom, label=stage)
+        ax.bar(x, vals, bottom=bottom, label=stage)
         bottom += vals
+    ax.set_xticks(x, _bar_labels(runs, over))
     ax.set(ylabel="wall [s]", title="wall time per log stage (timings)")
-    ax.legend(fontsize=8)
-    ax = axes[0, 2]      # nested events overlap (PCSetUp partly inside PCApply): not stacked
+    _legend_below(ax, 3, 0.12)
+
+
+def _events_panel(ax, runs, over) -> None:
+    """Nested events overlap (PCSetUp partly inside PCApply): side by side, not stacked."""
     names = ["mechanics", "SNESJacobianEval", "SNESFunctionEval", "KSPSolve", "PCSetUp",
              "PCApply", "contact.update"]
     width = 0.8 / len(names)
@@ -269,40 +298,93 @@ def plot(study: dict, out_png) -> None:
                 .get("wall_s", 0.0) for r in runs]
         ax.bar(np.arange(len(runs)) + (j - len(names) / 2 + 0.5) * width, vals, width,
                label=name)
-    ax.set_xticks(np.arange(len(runs)), labels)
+    ax.set_xticks(np.arange(len(runs)), _bar_labels(runs, over))
     ax.set(ylabel="wall [s]", title="mechanics: phase and PETSc events (timings)")
-    ax.legend(fontsize=7)
-    ax = axes[1, 0]
-    ax.plot([r["mechanics_dofs"] for r in runs], [r["krylov_its_per_newton"] for r in runs], "o-")
-    for r in runs:
-        ax.annotate(f"{r['ranks']}r", (r["mechanics_dofs"], r["krylov_its_per_newton"]),
-                    fontsize=8)
-    ax.set(xscale="log", xlabel="mechanics dofs", ylabel="Krylov its per Newton",
+    _legend_below(ax, 3, 0.12)
+
+
+def _krylov_panel(ax, study, ranks, over) -> None:
+    """Against ranks for a strong study (one mesh: the dofs do not change), against the
+    dofs for a weak one (the growth per doubling of dofs), each point named by its ranks."""
+    runs = study["runs"]
+    its = [r["krylov_its_per_newton"] for r in runs]
+    if study["kind"] == "strong":
+        ax.plot(ranks, its, "o-", label=f"{runs[0]['mechanics_dofs']} mechanics dofs")
+        _mark_oversubscribed(ax, ranks, its, over)
+        _rank_axis(ax, ranks)
+    else:
+        dofs = [r["mechanics_dofs"] for r in runs]
+        ax.plot(dofs, its, "o-", label="one mesh per rank count")
+        _mark_oversubscribed(ax, dofs, its, over)
+        for r, d, k in zip(runs, dofs, its):
+            ax.annotate(f"{r['ranks']}r", (d, k), xytext=(4, -10), textcoords="offset points",
+                        fontsize=8)
+        ax.set(xscale="log", xlabel="mechanics dofs")
+    ax.margins(x=0.1)
+    ax.set(ylabel="Krylov its per Newton", ylim=(0, max(its) * 1.15),
            title="Krylov iterations per Newton (counts)")
-    ax = axes[1, 1]
-    with_contact = [r for r in runs if "contact" in r]
+    _legend_below(ax, 2)
+
+
+def _contact_panel(ax, runs, over) -> None:
+    with_contact = [(r, o) for r, o in zip(runs, over) if "contact" in r]
     if with_contact:
-        cr = np.array([r["ranks"] for r in with_contact])
-        ax.plot(cr, [r["contact"]["max_sent_per_search"] for r in with_contact], "o-",
-                label="max sent / rank")
-        ax.plot(cr, [np.mean(r["contact"]["records_sent_per_rank_per_search"])
-                     for r in with_contact], "s-", label="mean sent / rank")
-        ax.plot(cr, [r["contact"]["max_received_per_search"] for r in with_contact], "^-",
+        cr = np.array([r["ranks"] for r, _ in with_contact])
+        c = [r["contact"] for r, _ in with_contact]
+        ax.plot(cr, [x["max_sent_per_search"] for x in c], "o-", label="max sent / rank")
+        ax.plot(cr, [np.mean(x["records_sent_per_rank_per_search"]) for x in c], "s-",
+                label="mean sent / rank")
+        ax.plot(cr, [x["max_received_per_search"] for x in c], "^-",
                 label="max received / rank")
-        ax.plot(cr, [r["contact"]["surface_sub_facets"] for r in with_contact], "k--", lw=0.8,
+        ax.plot(cr, [x["surface_sub_facets"] for x in c], "k--", lw=0.8,
                 label="surface sub-facets (all)")
-        ax.legend(fontsize=8)
-    ax.set(xlabel="ranks", ylabel="records per search", title="contact records per rank (counts)")
-    ax = axes[1, 2]
-    ax.plot(ranks, [r["peak_rss_per_rank_MiB"] for r in runs], "o-")
-    ax.set(xlabel="ranks", ylabel="MiB", ylim=(0, None),
+        _mark_oversubscribed(ax, cr, [x["max_sent_per_search"] for x in c],
+                             [o for _, o in with_contact])
+        _rank_axis(ax, cr)
+        _legend_below(ax, 2)
+    else:
+        ax.text(0.5, 0.5, "no contact in this scene", ha="center", va="center",
+                transform=ax.transAxes)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    ax.set(ylabel="records per search", title="contact records per rank (counts)")
+
+
+def _memory_panel(ax, runs, ranks, over) -> None:
+    rss = [r["peak_rss_per_rank_MiB"] for r in runs]
+    ax.plot(ranks, rss, "o-", label="peak RSS")
+    _mark_oversubscribed(ax, ranks, rss, over)
+    ax.set(ylabel="MiB", ylim=(0, max(rss) * 1.15 if rss else None),
            title="peak memory per rank (max over ranks)")
-    for ax in (axes[0, 0], axes[1, 1], axes[1, 2]):
-        ax.set_xscale("log", base=2)
-        ax.set_xticks(ranks, [str(n) for n in ranks])
-        ax.minorticks_off()
-    fig.tight_layout()
-    fig.savefig(out_png, dpi=110, bbox_inches="tight")
+    _rank_axis(ax, ranks)
+    _legend_below(ax, 2)
+
+
+def plot(study: dict, out_png, cores: int | None = None) -> None:
+    """Speed-up / efficiency, per-stage breakdown, mechanics events, Krylov per Newton
+    (against ranks, strong; against dofs, weak), contact records per rank, peak memory per
+    rank. Runs on more ranks than ``cores`` (default: the study's ``cores`` if it records
+    them, else this machine's, where ``scaling collect`` runs beside the runs) are marked
+    oversubscribed: ringed, and ``*`` on the bar labels."""
+    import os
+    from parallel_gut.bench.common import pyplot
+    plt = pyplot()
+    runs = study["runs"]
+    ranks = np.array([r["ranks"] for r in runs])
+    cores = cores or study.get("cores") or os.cpu_count() or 1
+    over = ranks > cores
+    fig, axes = plt.subplots(2, 3, figsize=(15, 10), layout="constrained")
+    _speedup_panel(axes[0, 0], study, ranks, over)
+    _stage_panel(axes[0, 1], runs, over)
+    _events_panel(axes[0, 2], runs, over)
+    _krylov_panel(axes[1, 0], study, ranks, over)
+    _contact_panel(axes[1, 1], runs, over)
+    _memory_panel(axes[1, 2], runs, ranks, over)
+    if over.any():
+        fig.suptitle(f"ringed / *: oversubscribed, more ranks than the {cores} cores of the "
+                     "machine (their timings do not measure scaling; their counts do)",
+                     fontsize=10)
+    fig.savefig(out_png, dpi=110)
     plt.close(fig)
 
 
