@@ -9,7 +9,7 @@ NP ?= 2
 DEBIAN_MAJOR := $(shell cut -d. -f1 /etc/debian_version 2>/dev/null)
 APT_PKGS := python3-dolfinx python3-gmsh python3-scipy python3-matplotlib python3-pytest \
             python3-pytest-mpi python3-hypothesis python3-venv python3-pip python3-setuptools \
-            openmpi-bin make git
+            python3-h5py openmpi-bin make git
 ifeq ($(DEBIAN_MAJOR),13)
 APT_PKGS += python3-adios2 python3-adios2-mpi
 endif

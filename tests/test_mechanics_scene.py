@@ -14,7 +14,8 @@ from parallel_gut import simulation
 
 @pytest.mark.mpi
 def test_mechanics_activation_scene(tmp_path):
-    cfg = config.load("mechanics-activation", ["time.end_time_s=2.0", "time.output_interval_s=1.0"])
+    cfg = config.load("mechanics-activation", ["time.end_time_s=2.0", "time.output_interval_s=1.0",
+                                               "output.format=xdmf"])   # also on dolfinx 0.9
     out = MPI.COMM_WORLD.bcast(str(tmp_path / "run"), root=0)
     summary = simulation.run_scene(cfg, out, MPI.COMM_WORLD)
     history = summary["results"]["mechanics"]["history"]

@@ -125,6 +125,44 @@ def write_json(path: Path, data) -> None:
     os.replace(tmp, path)
 
 
+XINCLUDE = "{http://www.w3.org/2001/XInclude}include"
+
+
+def one_grid_per_time(path: Path) -> None:
+    """Rewrite dolfinx's XDMF file ``path`` so that each time step is one grid holding every
+    function. dolfinx writes a temporal collection per function, each grid pointing at the
+    mesh grid: ParaView then reads a block per function (and one for the bare mesh), and a
+    filter such as Warp By Vector sees the displacement in one block and the other fields in
+    others. Here every output time becomes one grid with the mesh's topology and geometry
+    (the same HDF5 datasets) and all the time's attributes, point and cell data alike, in
+    the order written; the HDF5 file is not touched."""
+    import xml.etree.ElementTree as ET
+    ET.register_namespace("xi", XINCLUDE[1:XINCLUDE.index("}")])
+    tree = ET.parse(path)
+    domain = tree.getroot().find("Domain")
+    grids = domain.findall("Grid")
+    mesh = next(g for g in grids if g.get("GridType") == "Uniform")
+    steps = {}                                  # time value -> its attributes
+    for collection in (g for g in grids if g.get("GridType") == "Collection"):
+        for grid in collection.findall("Grid"):
+            steps.setdefault(grid.find("Time").get("Value"), []).extend(
+                grid.findall("Attribute"))
+    for grid in grids:
+        domain.remove(grid)
+    series = ET.SubElement(domain, "Grid", Name="fields", GridType="Collection",
+                           CollectionType="Temporal")
+    for time in sorted(steps, key=float):
+        grid = ET.SubElement(series, "Grid", Name="fields", GridType="Uniform")
+        grid.extend([mesh.find("Topology"), mesh.find("Geometry"),
+                     ET.Element("Time", Value=time), *steps[time]])
+    ET.indent(tree)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as fh:
+        fh.write('<?xml version="1.0"?>\n<!DOCTYPE Xdmf SYSTEM "Xdmf.dtd" []>\n')
+        fh.write(ET.tostring(tree.getroot(), encoding="unicode") + "\n")
+    os.replace(tmp, path)
+
+
 def with_provenance(summary: dict) -> dict:
     """``summary`` with a ``provenance`` block (parallel_gut/io/provenance.py) unless it has
     one. Gathering it never costs a finished run its summary: a failure is recorded in the
@@ -148,6 +186,7 @@ class RunOutput:
         self.final = Path(out_dir)
         self.dir = self.final.with_name(self.final.name + ".partial")
         self._writers = []       # field files: (writer, its Functions or None for VTX)
+        self._xdmf_files = []    # their XDMF files, made one grid per time by finish()
         self._csv = {}           # probe tables by file name (rank 0)
         self._t0 = time.perf_counter()
         check_writable(self.final, comm)
@@ -180,6 +219,7 @@ class RunOutput:
                 else:
                     xdmf = XDMFFile(self.comm, str(self.dir / name), "w")
                     self._writers.append((xdmf, list(functions)))
+                    self._xdmf_files.append(self.dir / name)
                     xdmf.write_mesh(mesh)
             except (OSError, RuntimeError) as err:
                 error = _describe(err)
@@ -264,6 +304,8 @@ class RunOutput:
         _agree(self.comm, error, self._failed("the field and probe files"), root=None)
         if self.comm.rank == 0:
             try:
+                for path in self._xdmf_files:
+                    one_grid_per_time(path)
                 write_json(self.dir / "summary.json", with_provenance(summary))
             except OSError as err:
                 error = _describe(err)
