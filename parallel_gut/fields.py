@@ -118,7 +118,9 @@ class FieldSet:
         the contact points that ``contact.surface_data(s)`` lists, s < ``n_surfaces``: nodes
         of the displacement space ``contact.V``, of degree ``degree``."""
         V = contact.V
-        on_points = compat.function_space(mesh, "Lagrange", degree)
+        # the output space itself where the degrees agree (one space, one dof numbering)
+        on_points = self.scalar if degree == self.degree else \
+            compat.function_space(mesh, "Lagrange", degree)
         # a contact point is a node (block) of V; its dof in the scalar space of V's degree
         nodes = V.dofmap.index_map
         node_to_dof = np.full(nodes.size_local + nodes.num_ghosts, -1, dtype=np.int64)
