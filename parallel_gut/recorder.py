@@ -2,8 +2,8 @@
 
 The :class:`Recorder` owns the probes (point values of u_s, u and the paper's pressure
 p + 2 mu J_a), the field file (:class:`parallel_gut.fields.FieldSet`, only when
-``output.fields``), the mechanics/contact diagnostics history (at outputs) and the peaks of |u|, of the contact
-pressure and force and the smallest gap (over every mechanics solve:
+``output.fields``), the mechanics/contact diagnostics history (at outputs) and the peaks of
+|u|, of the contact pressure and force and the smallest gap (over every mechanics solve:
 :meth:`Recorder.sample_peaks`). It reads the models through their public outputs and hands
 the numbers to :class:`parallel_gut.io.output.RunOutput`, the only writer; :meth:`results`
 turns the series into the ``results`` table of ``summary.json``.
@@ -104,7 +104,7 @@ class Recorder:
         if mechanics is not None:
             self._quantities.append(("u", lambda: self.probes.evaluate(
                 mechanics.displacement_out)))
-            # the paper's hydrostatic pressure p + 2 mu (mechanics/pressure.py)
+            # the paper's hydrostatic pressure p + 2 mu J_a (mechanics/pressure.py)
             self._quantities.append(("pressure", lambda: pressure.paper_pressure_at(
                 self.probes, mechanics)))
         self.columns = [f"{name}.{q}" for name in self.names for q in self._column_names()]

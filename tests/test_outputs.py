@@ -6,9 +6,9 @@ lumen, three zones), its fields written, then read from the files alone -- the X
 datasets with h5py, the VTX folder with adios2 -- and compared with probes.csv and
 summary.json: the field named like the probes' column holds the probes' quantity at the probe,
 the contact fields are those the diagnostics report and vanish off the contact surfaces, the
-zone field holds the scene's zone ids where the scene puts them. The VTX case needs a dolfinx
-with VTXWriter (0.9, the Debian 13 root: .ci/run runs the ``mpi`` tests there); the XDMF case
-runs on both.
+zone field holds the scene's zone ids where the scene puts them; a P2-P1 displacement is
+written at P2 in VTX. The VTX cases need a dolfinx with VTXWriter (0.9, the Debian 13 root:
+.ci/run runs the ``mpi`` tests there); the XDMF case runs on both.
 """
 from __future__ import annotations
 
@@ -48,17 +48,15 @@ def _contact_nodes(domain, V) -> np.ndarray:
     return np.concatenate(domain.mesh.comm.allgather(local))
 
 
-def _run(tmp_path_factory, fmt: str, element: str = "P1-P1"):
+def _run(tmp_path_factory, fmt: str):
     """The run (collective) and, on every rank, what the checks need from memory."""
     comm = MPI.COMM_WORLD
     out = comm.bcast(str(tmp_path_factory.mktemp(f"fields-{fmt}") / "run"), root=0)
-    cfg = config.load("hernia-moderate", SETS + [f"output.format={fmt}",
-                                                 f"mechanics.element={element}"])
+    cfg = config.load("hernia-moderate", SETS + [f"output.format={fmt}"])
     sim = simulation.build(cfg, comm)
     contact_nodes = _contact_nodes(sim.domain, sim.mechanics.spaces.V)
     summary = simulation.run(sim, out)
-    dofs = sim.mechanics.spaces.V.dofmap.index_map.size_global
-    return Path(out), summary, contact_nodes, dofs
+    return Path(out), summary, contact_nodes
 
 
 def _probes(folder: Path) -> dict:
@@ -190,7 +188,7 @@ def _matches(x, nodes, tol=1e-9) -> np.ndarray:
 @pytest.mark.mpi
 @needs_h5py
 def test_xdmf_fields_hold_the_probes_quantities(tmp_path_factory):
-    folder, summary, contact_nodes, _ = _run(tmp_path_factory, "xdmf")
+    folder, summary, contact_nodes = _run(tmp_path_factory, "xdmf")
     if MPI.COMM_WORLD.rank == 0:
         assert not (folder / "fields.bp").exists()
         x, cells, fields, centres = read_xdmf(folder)
@@ -206,21 +204,52 @@ def test_xdmf_fields_hold_the_probes_quantities(tmp_path_factory):
         check_fields(x, cells, fields, fields["zone"], folder, summary, contact_nodes)
 
 
+needs_vtx = pytest.mark.skipif(not compat.has_vtx(), reason=f"dolfinx {compat.DOLFINX_VERSION} "
+                               "has no VTXWriter (ADIOS2): VTX is checked in the Debian 13 root "
+                               "(dolfinx 0.9)")
+
+
 @pytest.mark.mpi
-@pytest.mark.skipif(not compat.has_vtx(), reason=f"dolfinx {compat.DOLFINX_VERSION} has no "
-                    "VTXWriter (ADIOS2): VTX is checked in the Debian 13 root (dolfinx 0.9)")
-def test_vtx_fields_hold_the_probes_quantities_at_the_displacement_degree(tmp_path_factory):
-    """'auto' is VTX here; the P2-P1 displacement is written at P2 (every dof a point)."""
-    folder, summary, contact_nodes, dofs = _run(tmp_path_factory, "auto", "P2-P1")
+@needs_vtx
+def test_vtx_fields_hold_the_probes_quantities(tmp_path_factory):
+    """'auto' is VTX here: fields.bp with the point fields, zones.bp with the cells' zones."""
+    folder, summary, contact_nodes = _run(tmp_path_factory, "auto")
     if MPI.COMM_WORLD.rank == 0:
         assert not (folder / "fields.xdmf").exists()
         x, cells, fields = read_vtx(folder, "fields.bp")
-        assert len(x) == dofs                   # the P2 dofs, not the mesh's vertices
         zone_x, zone_cells, zones = read_vtx(folder, "zones.bp")
         assert len(zones["zone"]) == len(zone_cells) == len(cells)
-        assert len(np.unique(cells)) < len(x)   # vertices and edge midpoints
         check_fields(x, cells, fields, _cellwise(x, cells, zone_x, zone_cells, zones["zone"]),
                      folder, summary, contact_nodes)
+
+
+@pytest.mark.mpi
+@needs_vtx
+def test_vtx_writes_the_displacement_at_its_own_degree(tmp_path):
+    """P2-P1: fields.bp has a point per P2 dof (vertices and edge midpoints), and its
+    vertex values are the probes' displacement (the probes interpolate the P2 field's
+    vertex values linearly)."""
+    comm = MPI.COMM_WORLD
+    out = Path(comm.bcast(str(tmp_path / "run"), root=0))
+    cfg = config.load("mechanics-activation", [
+        "mechanics.element=P2-P1", "geometry.tube.mesh_size_cm=0.5",
+        "geometry.tube.contact_mesh_size_cm=0.35", "time.end_time_s=1.0",
+        "time.output_interval_s=1.0", "output.format=vtx", "output.traces=false"])
+    sim = simulation.build(cfg, comm)
+    dofs = sim.mechanics.spaces.V.dofmap.index_map.size_global
+    summary = simulation.run(sim, out)
+    if comm.rank == 0:
+        x, cells, fields = read_vtx(out, "fields.bp")
+        assert len(x) == dofs and len(np.unique(cells)) < len(x)
+        assert set(fields) == {"displacement", "pressure", "p_lagrange"}
+        probes = _probes(out)
+        moved = 0.0
+        for probe in summary["results"]["probes"]:
+            u = at_point(x, cells, fields["displacement"], np.array(probe["point_cm"]))
+            expected = [probes[f"{probe['name']}.u_{c}"] for c in "xyz"]
+            assert np.allclose(u, expected, rtol=0, atol=1e-10), probe["name"]
+            moved = max(moved, float(np.linalg.norm(expected)))
+        assert moved > 1e-3                      # the band contracted: not a zero field
 
 
 def _cellwise(x, cells, other_x, other_cells, values) -> np.ndarray:
