@@ -90,22 +90,34 @@ def read_xdmf(folder: Path):
 
 def read_vtx(folder: Path, name: str):
     """Points, the cells' first four nodes (the vertices, also of a quadratic VTK tet), the
-    number of points and {field: values} at the last step of one VTX folder."""
+    {field: values} at the last step of one VTX folder, and which points are owned (not a
+    rank's ghost copy). Each rank wrote its own block, numbered locally: the blocks are
+    joined, the connectivity offset by the points before them."""
     import adios2
     with adios2.FileReader(str(folder / name)) as reader:
-        steps = reader.num_steps()
-        last = [steps - 1, 1]
-        variables = reader.available_variables()
-        x = reader.read("geometry", step_selection=last)
-        connectivity = reader.read("connectivity", step_selection=last)
-        mesh_data = {"geometry", "connectivity", "types", "step"}
-        fields = {v: np.asarray(reader.read(v, step_selection=last)) for v in variables
-                  if v not in mesh_data and not v.startswith(("vtk", "NumberOf"))}
-    connectivity = np.asarray(connectivity).ravel()
-    cells = connectivity.reshape(-1, int(connectivity[0]) + 1)[:, 1:5]
-    return np.asarray(x).reshape(-1, 3), cells, {k: v.reshape(len(v), -1).squeeze(axis=1)
-                                                  if v.ndim > 1 and v.shape[1] == 1 else v
-                                                  for k, v in fields.items()}
+        last = [reader.num_steps() - 1, 1]
+        names = [v for v in reader.available_variables()
+                 if v not in {"geometry", "connectivity", "types", "step"}
+                 and not v.startswith(("vtk", "Number"))]
+        blocks = len(reader.all_blocks_info("geometry")[last[0]])
+        parts = {"x": [], "cells": [], "owned": [], **{v: [] for v in names}}
+        offset = 0
+        for b in range(blocks):
+            def block(variable):
+                return np.asarray(reader.read(variable, step_selection=last, block_id=b))
+            x = block("geometry").reshape(-1, 3)
+            connectivity = block("connectivity").ravel()
+            cells = connectivity.reshape(-1, int(connectivity[0]) + 1)[:, 1:5]
+            parts["x"].append(x)
+            parts["cells"].append(cells + offset)
+            parts["owned"].append(block("vtkGhostType").ravel() == 0)
+            for v in names:
+                values = block(v)
+                parts[v].append(values.reshape(len(values), -1))
+            offset += len(x)
+    joined = {k: np.concatenate(v) for k, v in parts.items()}
+    fields = {v: joined[v][:, 0] if joined[v].shape[1] == 1 else joined[v] for v in names}
+    return joined["x"], joined["cells"], fields, joined["owned"]
 
 
 # ------------------------------------------------------------------------------------------
@@ -126,8 +138,11 @@ def at_point(x, cells, values, point):
     return np.tensordot(w, values[cells[cell]], axes=1)
 
 
-def check_fields(x, cells, point_fields, zone_per_cell, folder, summary, contact_nodes):
-    """The checks of the module docstring, on one file's data (rank 0)."""
+def check_fields(x, cells, point_fields, zone_per_cell, folder, summary, contact_nodes,
+                 owned=None):
+    """The checks of the module docstring, on one file's data (rank 0). ``owned``: the
+    points that are not a copy of another (VTX files repeat a rank's ghost points)."""
+    owned = np.ones(len(x), bool) if owned is None else owned
     probes, results = _probes(folder), summary["results"]
     cfg = summary["config"]
     expected = {"displacement", "pressure", "p_lagrange", "contact_pressure", "contact_gap",
@@ -169,7 +184,7 @@ def check_fields(x, cells, point_fields, zone_per_cell, folder, summary, contact
     for name, scale in (("contact_pressure", peak), ("contact_gap", 1.0),
                         ("contact_paired", 1.0)):
         assert np.all(np.abs(point_fields[name][~on_surface]) <= 1e-12 * scale), name
-    assert np.count_nonzero(pressure_field > zero) == last["active_contact_points"]
+    assert np.count_nonzero(pressure_field[owned] > zero) == last["active_contact_points"]
     # the zones: the scene's ids, each where the scene puts it
     assert set(np.unique(np.round(zone_per_cell)).astype(int)) == {
         ZONE_ID["healthy"], ZONE_ID["pre_strangulation"], ZONE_ID["strangulation"]}
@@ -184,24 +199,42 @@ def _matches(x, nodes, tol=1e-9) -> np.ndarray:
     return distance < tol
 
 
+def on_rank_0(check, *args) -> None:
+    """Run ``check(*args)`` on rank 0 (the files are read there) and fail on every rank if it
+    failed: a rank that went on alone to the next test would wait there for rank 0."""
+    comm = MPI.COMM_WORLD
+    failure = None
+    if comm.rank == 0:
+        try:
+            check(*args)
+        except Exception as err:          # noqa: BLE001 - reported on every rank
+            failure = f"{type(err).__name__}: {err}"
+            if comm.size == 1:
+                raise
+    failure = comm.bcast(failure, root=0)
+    assert failure is None, failure
+
+
 # ------------------------------------------------------------------------------------------
 @pytest.mark.mpi
 @needs_h5py
 def test_xdmf_fields_hold_the_probes_quantities(tmp_path_factory):
-    folder, summary, contact_nodes = _run(tmp_path_factory, "xdmf")
-    if MPI.COMM_WORLD.rank == 0:
-        assert not (folder / "fields.bp").exists()
-        x, cells, fields, centres = read_xdmf(folder)
-        # one dataset for ParaView: a single time series, each step's grid with every field
-        series = ET.parse(folder / "fields.xdmf").getroot().findall("Domain/Grid")
-        assert len(series) == 1 and series[0].get("CollectionType") == "Temporal"
-        steps = series[0].findall("Grid")
-        assert [float(g.find("Time").get("Value")) for g in steps] == [0.0, 1.0]
-        assert all({a.get("Name") for a in g.findall("Attribute")} == set(fields)
-                   for g in steps)
-        assert centres["zone"] == "Cell" and centres["pressure"] == "Node"
-        assert len(fields["zone"]) == len(cells)
-        check_fields(x, cells, fields, fields["zone"], folder, summary, contact_nodes)
+    on_rank_0(_check_xdmf, *_run(tmp_path_factory, "xdmf"))
+
+
+def _check_xdmf(folder, summary, contact_nodes):
+    assert not (folder / "fields.bp").exists()
+    x, cells, fields, centres = read_xdmf(folder)
+    # one dataset for ParaView: a single time series, each step's grid with every field
+    series = ET.parse(folder / "fields.xdmf").getroot().findall("Domain/Grid")
+    assert len(series) == 1 and series[0].get("CollectionType") == "Temporal"
+    steps = series[0].findall("Grid")
+    assert [float(g.find("Time").get("Value")) for g in steps] == [0.0, 1.0]
+    assert all({a.get("Name") for a in g.findall("Attribute")} == set(fields)
+               for g in steps)
+    assert centres["zone"] == "Cell" and centres["pressure"] == "Node"
+    assert len(fields["zone"]) == len(cells)
+    check_fields(x, cells, fields, fields["zone"], folder, summary, contact_nodes)
 
 
 needs_vtx = pytest.mark.skipif(not compat.has_vtx(), reason=f"dolfinx {compat.DOLFINX_VERSION} "
@@ -213,14 +246,16 @@ needs_vtx = pytest.mark.skipif(not compat.has_vtx(), reason=f"dolfinx {compat.DO
 @needs_vtx
 def test_vtx_fields_hold_the_probes_quantities(tmp_path_factory):
     """'auto' is VTX here: fields.bp with the point fields, zones.bp with the cells' zones."""
-    folder, summary, contact_nodes = _run(tmp_path_factory, "auto")
-    if MPI.COMM_WORLD.rank == 0:
-        assert not (folder / "fields.xdmf").exists()
-        x, cells, fields = read_vtx(folder, "fields.bp")
-        zone_x, zone_cells, zones = read_vtx(folder, "zones.bp")
-        assert len(zones["zone"]) == len(zone_cells) == len(cells)
-        check_fields(x, cells, fields, _cellwise(x, cells, zone_x, zone_cells, zones["zone"]),
-                     folder, summary, contact_nodes)
+    on_rank_0(_check_vtx, *_run(tmp_path_factory, "auto"))
+
+
+def _check_vtx(folder, summary, contact_nodes):
+    assert not (folder / "fields.xdmf").exists()
+    x, cells, fields, owned = read_vtx(folder, "fields.bp")
+    zone_x, zone_cells, zones, _ = read_vtx(folder, "zones.bp")
+    assert len(zones["zone"]) == len(zone_cells) == len(cells)
+    check_fields(x, cells, fields, _cellwise(x, cells, zone_x, zone_cells, zones["zone"]),
+                 folder, summary, contact_nodes, owned)
 
 
 @pytest.mark.mpi
@@ -237,19 +272,21 @@ def test_vtx_writes_the_displacement_at_its_own_degree(tmp_path):
         "time.output_interval_s=1.0", "output.format=vtx", "output.traces=false"])
     sim = simulation.build(cfg, comm)
     dofs = sim.mechanics.spaces.V.dofmap.index_map.size_global
-    summary = simulation.run(sim, out)
-    if comm.rank == 0:
-        x, cells, fields = read_vtx(out, "fields.bp")
-        assert len(x) == dofs and len(np.unique(cells)) < len(x)
-        assert set(fields) == {"displacement", "pressure", "p_lagrange"}
-        probes = _probes(out)
-        moved = 0.0
-        for probe in summary["results"]["probes"]:
-            u = at_point(x, cells, fields["displacement"], np.array(probe["point_cm"]))
-            expected = [probes[f"{probe['name']}.u_{c}"] for c in "xyz"]
-            assert np.allclose(u, expected, rtol=0, atol=1e-10), probe["name"]
-            moved = max(moved, float(np.linalg.norm(expected)))
-        assert moved > 1e-3                      # the band contracted: not a zero field
+    on_rank_0(_check_p2, out, simulation.run(sim, out), dofs)
+
+
+def _check_p2(out, summary, dofs):
+    x, cells, fields, owned = read_vtx(out, "fields.bp")
+    assert np.count_nonzero(owned) == dofs and len(np.unique(cells)) < len(x)
+    assert set(fields) == {"displacement", "pressure", "p_lagrange"}
+    probes = _probes(out)
+    moved = 0.0
+    for probe in summary["results"]["probes"]:
+        u = at_point(x, cells, fields["displacement"], np.array(probe["point_cm"]))
+        expected = [probes[f"{probe['name']}.u_{c}"] for c in "xyz"]
+        assert np.allclose(u, expected, rtol=0, atol=1e-10), probe["name"]
+        moved = max(moved, float(np.linalg.norm(expected)))
+    assert moved > 1e-3                      # the band contracted: not a zero field
 
 
 def _cellwise(x, cells, other_x, other_cells, values) -> np.ndarray:
