@@ -15,7 +15,8 @@ from parallel_gut import simulation
 @pytest.mark.slow
 @pytest.mark.mpi
 def test_mechanics_activation_scene(mpi_tmp_path):
-    cfg = config.load("mechanics-activation", ["time.end_time_s=2.0", "time.output_interval_s=1.0"])
+    cfg = config.load("mechanics-activation", ["time.end_time_s=2.0", "time.output_interval_s=1.0",
+                                               "output.format=xdmf"])   # also on dolfinx 0.9
     out = str(mpi_tmp_path / "run")
     summary = simulation.run_scene(cfg, out, MPI.COMM_WORLD)
     history = summary["results"]["mechanics"]["history"]

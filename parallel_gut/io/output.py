@@ -1,4 +1,4 @@
-"""Everything a run writes: fields (XDMF), probes.csv, summary.json (progress lines:
+"""Everything a run writes: fields (XDMF or VTX), probes.csv, summary.json (progress lines:
 :mod:`parallel_gut.io.progress`).
 
 A run writes into ``DIR.partial`` and renames it to ``DIR`` only when it completes, so an
@@ -9,7 +9,7 @@ An output directory that cannot be written (no permission, read-only or full fil
 a file in the way) raises :class:`OutputError` naming the directory and the cause: up front
 (:func:`check_writable`, also called by the command line before the scene is built), and
 during the run, where the writes of one rank (probes.csv, summary.json on rank 0) or of all
-(XDMF fields) are agreed on by every rank so that all of them raise it together. The
+(the field files) are agreed on by every rank so that all of them raise it together. The
 partial directory is removed; an earlier complete ``DIR`` stays.
 """
 from __future__ import annotations
@@ -125,6 +125,44 @@ def write_json(path: Path, data) -> None:
     os.replace(tmp, path)
 
 
+XINCLUDE = "{http://www.w3.org/2001/XInclude}include"
+
+
+def one_grid_per_time(path: Path) -> None:
+    """Rewrite dolfinx's XDMF file ``path`` so that each time step is one grid holding every
+    function. dolfinx writes a temporal collection per function, each grid pointing at the
+    mesh grid: ParaView then reads a block per function (and one for the bare mesh), and a
+    filter such as Warp By Vector sees the displacement in one block and the other fields in
+    others. Here every output time becomes one grid with the mesh's topology and geometry
+    (the same HDF5 datasets) and all the time's attributes, point and cell data alike, in
+    the order written; the HDF5 file is not touched."""
+    import xml.etree.ElementTree as ET
+    ET.register_namespace("xi", XINCLUDE[1:XINCLUDE.index("}")])
+    tree = ET.parse(path)
+    domain = tree.getroot().find("Domain")
+    grids = domain.findall("Grid")
+    mesh = next(g for g in grids if g.get("GridType") == "Uniform")
+    steps = {}                                  # time value -> its attributes
+    for collection in (g for g in grids if g.get("GridType") == "Collection"):
+        for grid in collection.findall("Grid"):
+            steps.setdefault(grid.find("Time").get("Value"), []).extend(
+                grid.findall("Attribute"))
+    for grid in grids:
+        domain.remove(grid)
+    series = ET.SubElement(domain, "Grid", Name="fields", GridType="Collection",
+                           CollectionType="Temporal")
+    for time in sorted(steps, key=float):
+        grid = ET.SubElement(series, "Grid", Name="fields", GridType="Uniform")
+        grid.extend([mesh.find("Topology"), mesh.find("Geometry"),
+                     ET.Element("Time", Value=time), *steps[time]])
+    ET.indent(tree)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as fh:
+        fh.write('<?xml version="1.0"?>\n<!DOCTYPE Xdmf SYSTEM "Xdmf.dtd" []>\n')
+        fh.write(ET.tostring(tree.getroot(), encoding="unicode") + "\n")
+    os.replace(tmp, path)
+
+
 def with_provenance(summary: dict) -> dict:
     """``summary`` with a ``provenance`` block (parallel_gut/io/provenance.py) unless it has
     one. Gathering it never costs a finished run its summary: a failure is recorded in the
@@ -147,8 +185,8 @@ class RunOutput:
         self.comm = comm
         self.final = Path(out_dir)
         self.dir = self.final.with_name(self.final.name + ".partial")
-        self._xdmf = None
-        self._fields = []
+        self._writers = []       # field files: (writer, its Functions or None for VTX)
+        self._xdmf_files = []    # their XDMF files, made one grid per time by finish()
         self._csv = {}           # probe tables by file name (rank 0)
         check_writable(self.final, comm)
         error = None
@@ -164,27 +202,43 @@ class RunOutput:
         return f"output directory {self.final}: writing {what} failed"
 
     # fields -----------------------------------------------------------------------------
-    def open_fields(self, mesh, functions, name: str = "fields.xdmf") -> None:
-        """XDMF time series of P1 ``functions`` (ParaView opens it on both stacks)."""
+    def open_fields(self, mesh, files: dict, fmt: str = "xdmf") -> None:
+        """Time series of Functions: ``files`` {name: Functions}, each an XDMF file (``fmt``
+        'xdmf': P1 or DG0 Functions, the mesh written once) or a VTX folder ('vtx': Functions
+        of one Lagrange element; parallel_gut/compat.py). ParaView opens both
+        (docs/paraview.md). Collective, as is :meth:`write_fields`."""
         from dolfinx.io import XDMFFile
-        error = None
-        try:
-            self._xdmf = XDMFFile(self.comm, str(self.dir / name), "w")
-            self._xdmf.write_mesh(mesh)
-        except (OSError, RuntimeError) as err:
-            error = _describe(err)
-        _agree(self.comm, error, self._failed(name), root=None)
-        self._fields = list(functions)
-
-    def write_fields(self, t: float) -> None:
-        if self._xdmf is not None:
+        from parallel_gut import compat
+        for name, functions in files.items():
             error = None
             try:
-                for f in self._fields:
-                    self._xdmf.write_function(f, t)
+                if fmt == "vtx":
+                    self._writers.append((compat.vtx_writer(self.comm, self.dir / name,
+                                                            functions), None))
+                else:
+                    xdmf = XDMFFile(self.comm, str(self.dir / name), "w")
+                    self._writers.append((xdmf, list(functions)))
+                    self._xdmf_files.append(self.dir / name)
+                    xdmf.write_mesh(mesh)
             except (OSError, RuntimeError) as err:
                 error = _describe(err)
-            _agree(self.comm, error, self._failed(f"the fields at t = {t:g} s"), root=None)
+            _agree(self.comm, error, self._failed(name), root=None)
+
+    def write_fields(self, t: float) -> None:
+        """The fields of :meth:`open_fields` at time ``t`` [s] (no-op without them)."""
+        if not self._writers:
+            return
+        error = None
+        try:
+            for writer, functions in self._writers:
+                if functions is None:
+                    writer.write(t)
+                else:
+                    for f in functions:
+                        writer.write_function(f, t)
+        except (OSError, RuntimeError) as err:
+            error = _describe(err)
+        _agree(self.comm, error, self._failed(f"the fields at t = {t:g} s"), root=None)
 
     # probes -----------------------------------------------------------------------------
     def open_probes(self, columns: list[str], name: str = "probes.csv") -> None:
@@ -214,9 +268,9 @@ class RunOutput:
 
     # end --------------------------------------------------------------------------------
     def _close(self) -> None:
-        if self._xdmf is not None:
-            self._xdmf.close()
-            self._xdmf = None
+        writers, self._writers = self._writers, []
+        for writer, _ in writers:
+            writer.close()
         for fh in self._csv.values():
             fh.close()
         self._csv = {}
@@ -237,6 +291,8 @@ class RunOutput:
         _agree(self.comm, error, self._failed("the field and probe files"), root=None)
         if self.comm.rank == 0:
             try:
+                for path in self._xdmf_files:
+                    one_grid_per_time(path)
                 write_json(self.dir / "summary.json", with_provenance(summary))
             except OSError as err:
                 error = _describe(err)
@@ -271,13 +327,14 @@ class RunOutput:
 
     def abort(self, collective: bool = True) -> None:
         """Remove the partial directory after a failure (not collective). ``collective``:
-        the failure is every rank's, so the XDMF file (whose close is collective) is closed;
-        else it is left open -- a rank that failed alone must not wait in the close for
+        the failure is every rank's, so the field files (whose close is collective) are
+        closed; else they are left open -- a rank that failed alone must not wait in the close for
         ranks that wait elsewhere for it; the command line then ends them all -- and this
         rank removes the partial directory itself (rank 0 may not live to do it)."""
-        if not collective and self._xdmf is not None:
-            _UNCLOSED.append(self._xdmf)      # keep it alive: its destructor would close it
-            self._xdmf = None
+        if not collective and self._writers:
+            # keep them alive: their destructors would close them, collectively
+            _UNCLOSED.extend(writer for writer, _ in self._writers)
+            self._writers = []
         try:
             self._close()
         except Exception:
@@ -286,7 +343,7 @@ class RunOutput:
             shutil.rmtree(self.dir, ignore_errors=True)
 
 
-#: XDMF files of failed runs left open by :meth:`RunOutput.abort` (see there).
+#: Field files (XDMF, VTX) of failed runs left open by :meth:`RunOutput.abort` (see there).
 _UNCLOSED: list = []
 
 
