@@ -27,7 +27,6 @@ Data flow of one step (docs/architecture.md has the diagram):
 from __future__ import annotations
 
 import copy
-import json
 import resource
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,6 +42,7 @@ from parallel_gut.io import checkpoint, signals
 from parallel_gut.io.output import RunOutput
 from parallel_gut.io.progress import Progress
 from parallel_gut.recorder import Recorder
+from parallel_gut.schedule import checkpoint_due, checkpoint_origin, output_times
 from parallel_gut.timing import Timer
 from parallel_gut.warmup import advance_ep, warm_up
 
@@ -267,7 +267,7 @@ def run(sim: Simulation, out_dir, restart: str | None = None) -> dict:
     if restart is not None:
         with timer.phase("restart"):
             t_start = restore(restart, sim)
-        origin = _checkpoint_origin(restart, origin)
+        origin = checkpoint_origin(restart, origin)
     window = {"t_start": t_start, "warmup": None, "origin": origin, "restart": restart}
     with signals.handled(), RunOutput(out_dir, comm) as output:
         try:
@@ -326,7 +326,7 @@ def _run_in(sim: Simulation, output: RunOutput, window: dict) -> dict:
             raise signals.StopRequested(t)
         with timer.phase("output"):
             recorder.record(output, t, report)
-        if _checkpoint_due(t, origin, cfg):
+        if checkpoint_due(t, origin, cfg):
             with timer.phase("checkpoint"):
                 save(output.path("checkpoint"), sim, t, {"output_origin_s": origin})
         steps = sim.integrator.steps if sim.integrator is not None \
@@ -383,40 +383,12 @@ def _end_failed(sim: Simulation, output: RunOutput, failure: NumericalFailure,
     return summary
 
 
-def _checkpoint_origin(folder, default: float) -> float:
-    """Where the output-time grid of the run that wrote the checkpoint ``folder`` starts
-    (its meta key ``output_origin_s``; ``default`` for a checkpoint without one)."""
-    try:
-        meta = json.loads((checkpoint.find(folder)[0] / "meta.json").read_text())
-    except (OSError, ValueError, checkpoint.CheckpointError):
-        return default
-    return float(meta.get("output_origin_s", default))
-
-
 def run_scene(cfg: Config, out_dir, comm=MPI.COMM_WORLD, restart: str | None = None) -> dict:
     """Build and run the scene ``cfg`` (the Hertz benchmark scene included)."""
     if "hertz" in cfg.scene.physics:
         from parallel_gut.verification import hertz
         return hertz.run(cfg, out_dir, comm)
     return run(build(cfg, comm), out_dir, restart)
-
-
-def output_times(cfg: Config, t_start: float) -> np.ndarray:
-    """Output times from ``t_start`` to the end time, every output interval."""
-    dt = cfg.time.output_interval_s
-    n = max(1, int(round((cfg.time.end_time_s - t_start) / dt)))
-    times = np.minimum(t_start + np.arange(n + 1) * dt, cfg.time.end_time_s)
-    times[-1] = cfg.time.end_time_s
-    return np.unique(times)
-
-
-def _checkpoint_due(t: float, t0: float, cfg: Config) -> bool:
-    """Whether the output at ``t`` is the first at or after a multiple of the interval."""
-    interval = cfg.checkpoint.interval_s
-    if interval <= 0:
-        return False
-    k = np.floor((t - t0) / interval + 1e-9)
-    return k >= 1 and (t - cfg.time.output_interval_s - t0) / interval + 1e-9 < k
 
 
 def _summary(sim: Simulation, results: dict, window, warmup_info, restart) -> dict:
