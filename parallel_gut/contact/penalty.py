@@ -14,6 +14,19 @@ its own normal (gap G = 10 R + d_tol), so the penalty is off there and stays off
 shared with paired points. The augmented-Lagrangian (Uzawa) step is
 lambda <- < lambda + K0 (d_tol - g) >_+ at every paired point (0 elsewhere).
 
+P2 surfaces: the penalty acts only at the quadrature points whose interpolated gap is made
+of paired points alone (weight of the unpaired points' basis functions below 1e-6 in
+magnitude: :meth:`Penalty.paired_region`). On P1 the virtual gap alone switches the penalty
+off on a facet with an unpaired vertex: P1 basis functions are >= 0, so G enters a Gauss
+point's gap with a weight >= 1/6 and the gap there is > d_tol. The P2 vertex functions are
+negative between the nodes (down to -1/8; -1/9 at the degree-2 Gauss points, -0.075 to
+-0.084 at the degree-4 ones), so there G made the gap about -G/9: a penetration of several
+facet sizes next to every unpaired vertex, wherever the paired strip ends, though no node
+is near contact. It gave a spurious contact force that came and went with the pairing (on
+the Hertz mesh, h = 0.06, P2: 63 MPa cm with no active node, 40 % of the final load, and 4
+Newton iterations where there is no contact). The P1 path is left as it was (the mask would
+be 1 wherever its penalty is not already 0).
+
 The adhesion's tie is not part of the penalty: :mod:`~parallel_gut.contact.tie`.
 """
 from __future__ import annotations
@@ -130,11 +143,22 @@ class Penalty:
 
     # ----------------------------------------------------------------------------------------
     # Forms
+    def paired_region(self):
+        """P2: 1 where the interpolated gap is made of paired points alone (the unpaired
+        points' basis functions sum to less than 1e-6 in magnitude), 0 elsewhere; None on P1,
+        whose virtual gap already switches the penalty off there (module doc). UFL."""
+        if self.surface.degree == 1:
+            return None
+        return ufl.conditional(ufl.lt(abs(1.0 - self.paired), 1e-6), 1.0, 0.0)
+
     def traction_magnitude(self, u):
-        """< lambda + K0 (d_tol - g(u)) >_+ with g(u) = (X + u - y) . n (UFL)."""
+        """< lambda + K0 (d_tol - g(u)) >_+ with g(u) = (X + u - y) . n (UFL), on P2 only in
+        the :meth:`paired_region`."""
         X = ufl.SpatialCoordinate(self.surface.mesh)
         g = ufl.dot(X + u - self.partner, self.normal)
-        return ufl.max_value(self.multiplier + self._K0 * (self._d_tol - g), 0.0)
+        p = ufl.max_value(self.multiplier + self._K0 * (self._d_tol - g), 0.0)
+        region = self.paired_region()
+        return p if region is None else region * p
 
     def area_ratio(self, u):
         """da / dA_0 = J |F^-T N| (Nanson) with F = I + grad u, or 1 for tractions per
@@ -158,6 +182,9 @@ class Penalty:
         g = ufl.dot(X + u - self.partner, self.normal)
         arg = self.multiplier + self._K0 * (self._d_tol - g)
         stiffness = ufl.conditional(ufl.gt(arg, 0.0), 1.0, 0.0) * self._K0
+        region = self.paired_region()
+        if region is not None:
+            stiffness = region * stiffness
         return stiffness * self.area_ratio(u) * ufl.dot(self.normal, du) * \
             ufl.dot(self.normal, v) * self.ds(self.surface.surface_tags)
 
