@@ -15,17 +15,19 @@ shared with paired points. The augmented-Lagrangian (Uzawa) step is
 lambda <- < lambda + K0 (d_tol - g) >_+ at every paired point (0 elsewhere).
 
 P2 surfaces: the penalty acts only at the quadrature points whose interpolated gap is made
-of paired points alone (weight of the unpaired points' basis functions below 1e-6 in
-magnitude: :meth:`Penalty.paired_region`). On P1 the virtual gap alone switches the penalty
-off on a facet with an unpaired vertex: P1 basis functions are >= 0, so G enters a Gauss
-point's gap with a weight >= 1/6 and the gap there is > d_tol. The P2 vertex functions are
-negative between the nodes (down to -1/8; -1/9 at the degree-2 Gauss points, -0.075 to
--0.084 at the degree-4 ones), so there G made the gap about -G/9: a penetration of several
-facet sizes next to every unpaired vertex, wherever the paired strip ends, though no node
-is near contact. It gave a spurious contact force that came and went with the pairing (on
-the Hertz mesh, h = 0.06, P2: 63 MPa cm with no active node, 40 % of the final load, and 4
-Newton iterations where there is no contact). The P1 path is left as it was (the mask would
-be 1 wherever its penalty is not already 0).
+of paired points alone (the unpaired points' basis functions sum to less than 1e-6 in
+magnitude there: :meth:`Penalty.paired_region`). On P1 the virtual gap alone switches the
+penalty off on a facet with an unpaired vertex: P1 basis functions are >= 0, so G enters a
+Gauss point's gap with a weight >= 1/6 and the gap there is > d_tol. The P2 vertex
+functions are negative between the nodes (down to -1/8; -1/9 at the degree-2 Gauss points,
+-0.05 to -0.085 at the degree-4 ones), so G entered the gap there with a weight down to
+-0.12 (two unpaired vertices of a facet): a penetration on the facets where the paired
+strip ends, though no node is near contact (coarse mesentery: G = 5.2 cm, paired gaps
+<= R = 0.52 cm). That spurious force came and went with the pairing: the mesentery's
+pairing rounds cycled between two states; on the Hertz mesh (h = 0.06, P2) it was 63 MPa
+cm with no active node (40 % of the final load), and 4 Newton iterations where there is no
+contact. The P1 path is left as it was (the mask would be 1 wherever its penalty is not
+already 0).
 
 The adhesion's tie is not part of the penalty: :mod:`~parallel_gut.contact.tie`.
 """
