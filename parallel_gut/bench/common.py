@@ -6,6 +6,8 @@ import platform
 import time
 from pathlib import Path
 
+import numpy as np
+
 from parallel_gut import compat
 from parallel_gut.io.output import write_json
 from parallel_gut.post.plotting import pyplot
@@ -37,3 +39,12 @@ def save(out: Path, name: str, data: dict, comm, figure=None) -> dict:
             figure.savefig(out / f"{name}.png", dpi=120, bbox_inches="tight")
         print(f"wrote {out / (name + '.json')}" + (f" and {name}.png" if figure else ""), flush=True)
     return data
+
+
+def probe_displacements(folder) -> np.ndarray:
+    """The displacement columns (u_x, u_y, u_z of every probe) of a run's probes.csv, one row
+    per output time."""
+    header = open(f"{folder}/probes.csv").readline().strip().split(",")
+    rows = np.loadtxt(f"{folder}/probes.csv", delimiter=",", skiprows=1, ndmin=2)
+    cols = [i for i, h in enumerate(header) if h.rsplit(".", 1)[-1] in ("u_x", "u_y", "u_z")]
+    return rows[:, cols]

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from parallel_gut import config, simulation
-from parallel_gut.bench.common import prepare, pyplot, save
+from parallel_gut.bench.common import prepare, probe_displacements, pyplot, save
 from parallel_gut.solvers.options import temporary
 
 NAME = "mechanics-levers"
@@ -65,13 +65,6 @@ QUICK_RUNS = [DEFAULT, RUNS[3]]
 QUICK_SETTINGS = ["time.end_time_s=174"]
 #: a window of one output interval, to compile a run's kernels before it is timed
 COMPILE_ONLY = ["time.end_time_s=171"]
-
-
-def _probe_displacements(folder) -> np.ndarray:
-    header = open(f"{folder}/probes.csv").readline().strip().split(",")
-    rows = np.loadtxt(f"{folder}/probes.csv", delimiter=",", skiprows=1, ndmin=2)
-    cols = [i for i, h in enumerate(header) if h.rsplit(".", 1)[-1] in ("u_x", "u_y", "u_z")]
-    return rows[:, cols]
 
 
 def _first_activation(results: dict) -> np.ndarray:
@@ -106,7 +99,7 @@ def _one(label, settings, options, folder: Path, comm, compiled: set) -> tuple[d
            "smallest_gap_cm": results["smallest_gap_cm"],
            "peak_contact_pressure_kPa": results["peak_contact_pressure_kPa"],
            "peak_volume_defect": results.get("peak_volume_defect")}
-    return row, {"u": _probe_displacements(folder), "activation": _first_activation(results)}
+    return row, {"u": probe_displacements(folder), "activation": _first_activation(results)}
 
 
 def run(out_dir, comm, quick: bool = False) -> dict:

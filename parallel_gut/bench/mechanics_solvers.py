@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from parallel_gut import config, simulation
-from parallel_gut.bench.common import ISOCHORIC_LAW_03, prepare, pyplot, save
+from parallel_gut.bench.common import ISOCHORIC_LAW_03, prepare, probe_displacements, pyplot, save
 from parallel_gut.solvers.options import temporary
 
 NAME = "mechanics-solvers"
@@ -82,13 +82,6 @@ FULL_RUNS = RUNS + [
 QUICK_RUNS = [r for r in RUNS if r[3] is None]
 
 
-def _probe_displacements(folder) -> np.ndarray:
-    header = open(f"{folder}/probes.csv").readline().strip().split(",")
-    rows = np.loadtxt(f"{folder}/probes.csv", delimiter=",", skiprows=1, ndmin=2)
-    cols = [i for i, h in enumerate(header) if h.rsplit(".", 1)[-1] in ("u_x", "u_y", "u_z")]
-    return rows[:, cols]
-
-
 def _in_stage(phases: dict, event: str, key: str, stage: str = "coupled.mechanics"):
     """``key`` (calls, wall_s) of ``event`` in the log ``stage``, else over the run."""
     entry = phases.get(event, {})
@@ -114,7 +107,7 @@ def _one(label, preset, options, folder: Path, comm) -> tuple[dict, np.ndarray]:
            "peak_displacement_cm": results["peak_displacement_cm"],
            "smallest_gap_cm": results["smallest_gap_cm"],
            "peak_contact_pressure_kPa": results["peak_contact_pressure_kPa"]}
-    return row, _probe_displacements(folder)
+    return row, probe_displacements(folder)
 
 
 def run(out_dir, comm, quick: bool = False) -> dict:
