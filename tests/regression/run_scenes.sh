@@ -9,7 +9,8 @@
 # OUT/meshes (warm-ups are stored beside it, in OUT/checkpoints); a cached mesh file records
 # the partition it was written on, and PT-Scotch partitions differently from run to run
 # unless it runs single-threaded (SCOTCH_PTHREAD_NUMBER=1, set here).
-# SCENES and RANKS select a subset, e.g. SCENES="mesentery hertz" RANKS="1 2".
+# SCENES and RANKS select a subset, e.g. SCENES="mesentery hertz" RANKS="1 2"; ARGS adds
+# options to every run, e.g. ARGS="--set time.end_time_s=180" (the first 10 s of the window).
 set -euo pipefail
 repo=$(cd "$1" && pwd); out=$2
 here=$(cd "$(dirname "$0")/../.." && pwd)
@@ -29,7 +30,7 @@ for n in $ranks; do
     rm -rf "$dir"
     echo "== $n rank(s): $scene" >&2
     (cd "$repo" && mpirun -n "$n" -x PYTHONPATH -x PARALLEL_GUT_MESH_DIR -x SCOTCH_PTHREAD_NUMBER \
-       "$py" -m parallel_gut "$scene" --out "$dir") > "$out/$n-$scene.log" 2>&1 \
+       "$py" -m parallel_gut "$scene" ${ARGS:-} --out "$dir") > "$out/$n-$scene.log" 2>&1 \
       || { echo "FAILED: $scene on $n rank(s), see $out/$n-$scene.log" >&2; exit 1; }
   done
 done
