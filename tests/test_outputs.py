@@ -1,6 +1,6 @@
 """The field file read back as ParaView would read it (parallel_gut/fields.py, docs/paraview.md).
 
-One short run of the moderate hernia's mechanics on a coarse mesh (the ring closes the lumen,
+One short run of the moderate hernia's mechanics (the ring closes the lumen,
 a prescribed activation contracts the pre-strangulation zone: contact pressure on the closed
 lumen, three zones), its fields written, then read from the files alone -- the XDMF's HDF5
 datasets with h5py, the VTX folder with adios2 -- and compared with probes.csv and
@@ -26,8 +26,9 @@ from parallel_gut import compat, config, simulation
 from parallel_gut.config import ConfigError
 from parallel_gut.mesh.tags import CONTACT_1, CONTACT_2, LUMEN_HALF_1, LUMEN_HALF_2, ZONE_ID
 
-SETS = ["scene.physics=['mechanics','contact']", "geometry.tube.mesh_size_cm=0.5",
-        "geometry.tube.contact_mesh_size_cm=0.35", "mechanics.prescribed.s_start_cm=3.5",
+# the mechanics of tests/test_hernia.py, on the scene's own mesh (on a coarser one the ring
+# closes with the walls 20-30 % of h into each other and the solve after it can diverge)
+SETS = ["scene.physics=['mechanics','contact']", "mechanics.prescribed.s_start_cm=3.5",
         "mechanics.prescribed.s_end_cm=6.0", "mechanics.prescribed.amplitude=0.8",
         "mechanics.prescribed.ramp_time_s=1.0", "mechanics.constriction.closing_steps=3",
         "warmup.duration_s=0", "time.end_time_s=1.0", "time.output_interval_s=1.0",
