@@ -64,11 +64,12 @@ def _seconds(text: str) -> float:
 @pytest.mark.serial
 @pytest.mark.slow
 def test_a_run_announces_its_phases_and_the_first_window_eta_holds(tmp_path):
-    """ep-tube with a 20 s warm-up (computed, not reused) and a 30 s window: meshing,
+    """ep-tube with a 20 s warm-up (computed, not reused) and a 200 s window (about 15 s of
+    wall on a quiet 2-core machine: long against the ETA's 1 s resolution): meshing,
     setting up, warm-up and window are announced in that order, from the first line on;
     the window's first ETA is within 50 % of the window time that then remained."""
     proc = run_cli(["ep-tube", "--set", "warmup.duration_s=20", "--set", "warmup.reuse=false",
-                    "--set", "time.end_time_s=50", "--set", "time.output_interval_s=1",
+                    "--set", "time.end_time_s=220", "--set", "time.output_interval_s=5",
                     "--set", "output.fields=false", "--out", str(tmp_path / "run")], tmp_path,
                    timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -77,7 +78,7 @@ def test_a_run_announces_its_phases_and_the_first_window_eta_holds(tmp_path):
     assert announced[:4] == ["meshing", "setting", "warm-up", "window"], lines[:6]
     assert lines[0].startswith("meshing")
     window = [m for m in map(_LINE.match, lines) if m and m["phase"] == "window"]
-    assert len(window) == 30
+    assert len(window) == 40
     first, last = window[0], window[-1]
     elapsed = [_seconds(f"{m['h']}:{m['m']}:{m['s']}") for m in (first, last)]
     remaining = elapsed[1] - elapsed[0]
