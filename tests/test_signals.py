@@ -253,15 +253,16 @@ exit 75
 @pytest.mark.slow
 def test_sbatch_template_continues_a_real_run_after_the_signal(tmp_path):
     """srun stand-in that runs the command (one rank) and, the first time, sends it SIGUSR1
-    at its first progress line as SLURM does before the time limit: the job requeues once
-    and the continuation reaches the end time, on the output times of an unbroken run."""
+    at the window's first progress line as SLURM does before the time limit: the job
+    requeues once and the continuation reaches the end time, on the output times of an
+    unbroken run."""
     srun = f"""#!/bin/bash
 log={tmp_path}/srun-$(ls {tmp_path} | grep -c '^srun-').txt
 "$@" > "$log" 2>&1 &
 pid=$!
 if [ ! -e {tmp_path}/signalled ]; then
   touch {tmp_path}/signalled
-  until grep -q '^t = ' "$log" || ! kill -0 $pid 2>/dev/null; do sleep 0.05; done
+  until grep -q '^window .* t = ' "$log" || ! kill -0 $pid 2>/dev/null; do sleep 0.05; done
   kill -USR1 $pid
 fi
 wait $pid
