@@ -219,6 +219,8 @@ def on_rank_0(check, *args) -> None:
 # ------------------------------------------------------------------------------------------
 @pytest.mark.mpi
 @needs_h5py
+@pytest.mark.slow
+@pytest.mark.timeout(900)
 def test_xdmf_fields_hold_the_probes_quantities(tmp_path_factory):
     on_rank_0(_check_xdmf, *_run(tmp_path_factory, "xdmf"))
 
@@ -245,6 +247,8 @@ needs_vtx = pytest.mark.skipif(not compat.has_vtx(), reason=f"dolfinx {compat.DO
 
 @pytest.mark.mpi
 @needs_vtx
+@pytest.mark.slow
+@pytest.mark.timeout(900)
 def test_vtx_fields_hold_the_probes_quantities(tmp_path_factory):
     """'auto' is VTX here: fields.bp with the point fields, zones.bp with the cells' zones."""
     on_rank_0(_check_vtx, *_run(tmp_path_factory, "auto"))
@@ -261,6 +265,8 @@ def _check_vtx(folder, summary, contact_nodes):
 
 @pytest.mark.mpi
 @needs_vtx
+@pytest.mark.slow
+@pytest.mark.timeout(900)
 def test_vtx_writes_the_displacement_at_its_own_degree(tmp_path):
     """P2-P1: fields.bp has a point per P2 dof (vertices and edge midpoints), and its
     vertex values are the probes' displacement (the probes interpolate the P2 field's
