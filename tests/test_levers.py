@@ -2,6 +2,8 @@
 answer beyond its stated tolerance."""
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 from dolfinx import fem
@@ -14,12 +16,19 @@ from parallel_gut.mesh import build as build_domain
 from parallel_gut.solvers.options import temporary
 
 
-def _slab_mechanics(predictor: str) -> Mechanics:
+@functools.cache
+def _slab():
+    """One mesh for the runs a test compares: on 2 ranks two builds of the same slab may be
+    partitioned differently (SCOTCH's threads), and arrays of dofs are then not comparable."""
     geometry = config.GeometryConfig(kind="slab", slab=config.SlabGeometry(
         length_cm=4.0, width_cm=1.0, cells_along=16, cells_across=4))
+    return build_domain(geometry, MPI.COMM_WORLD)
+
+
+def _slab_mechanics(predictor: str) -> Mechanics:
     cfg = config.MechanicsConfig()
     cfg.predictor = predictor
-    return Mechanics(build_domain(geometry, MPI.COMM_WORLD), cfg)
+    return Mechanics(_slab(), cfg)
 
 
 def _contract(mech: Mechanics, amplitude: float) -> None:
