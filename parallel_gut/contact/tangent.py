@@ -61,16 +61,14 @@ def add_into(A: PETSc.Mat, C: PETSc.Mat) -> None:
     dolfinx's off-process assembly setup and on PETSc 3.22 leaves the preconditioner on its
     old factorisation (silently wrong LU solves)."""
     A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
+    if A.getOwnershipRange() != C.getOwnershipRange():
+        raise ValueError("add_into: A and C must own the same rows")
     indptr, indices, values = C.getValuesCSR()
-    rstart = C.getOwnershipRange()[0]
     nonzero = values != 0.0
-    running = np.concatenate([[0], np.cumsum(nonzero)])
-    counts = running[indptr[1:]] - running[indptr[:-1]]  # nonzeros per row
-    for i in np.nonzero(counts)[0]:
-        sl = slice(indptr[i], indptr[i + 1])
-        keep = nonzero[sl]
-        A.setValues(rstart + int(i), indices[sl][keep], values[sl][keep],
-                    addv=PETSc.InsertMode.ADD_VALUES)
+    running = np.concatenate([[0], np.cumsum(nonzero)]).astype(PETSc.IntType)
+    # one call: petsc4py inserts the CSR rows from A's first owned row on, in C
+    A.setValuesCSR(running[indptr], indices[nonzero], values[nonzero],
+                   addv=PETSc.InsertMode.ADD_VALUES)
     A.assemble()
 
 
