@@ -129,7 +129,8 @@ def test_adhesion_tie_one_and_two_ranks_agree():
     pairing that sets the tie is gathered, so the partition may change only round-off)."""
     sets = ["scene.physics=['mechanics','contact']", "mechanics.prescribed.s_start_cm=2.0",
             "mechanics.prescribed.s_end_cm=6.0", "mechanics.prescribed.amplitude=1.0",
-            "mechanics.prescribed.ramp_time_s=1.0", "output.fields=false"]
+            "mechanics.prescribed.ramp_time_s=1.0", "output.fields=false",
+            "mechanics.newton_rtol=1e-9"]   # compared to 1e-6: Newton well below it
     out = {}
     for name, comm in (("serial", MPI.COMM_SELF), ("parallel", MPI.COMM_WORLD)):
         cfg = config.load("adhesion", sets)

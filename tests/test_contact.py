@@ -318,3 +318,39 @@ def test_loop_without_partner_tangent_reaches_the_same_state():
     (load_t, solves_t), (load_n, solves_n) = results[True], results[False]
     assert load_n == pytest.approx(load_t, rel=1e-6)
     assert solves_n > solves_t
+
+
+def test_pairing_rounds_after_the_first_stop_at_the_steps_target():
+    """A round after a new search needs only reach the step's own target max(rtol ||F_0||,
+    atol), F_0 being the first round's residual: the loop hands that to the Newton solve,
+    and nothing to the first. Each search here leaves a residual 1/50 of the last solve's
+    start (a pairing settling as on the U-tube); the loop stops at the first consistent one."""
+    from types import SimpleNamespace
+    from parallel_gut.contact.loop import ContactLoop
+
+    rtol, atol = 1e-6, 1e-12
+    state = {"residual": 16.0, "searches": 0}
+    asked = []
+
+    def newton(stop_below=None):
+        asked.append(stop_below)
+        start = state["residual"]
+        target = max(rtol * start, atol, stop_below or 0.0)
+        state["residual"] = 0.5 * target             # Newton lands just below its target
+        state["kick"] = start / 50.0                  # what the next search will leave
+        return SimpleNamespace(converged=True, newton_its=1, krylov_its=1)
+
+    class Pairing:
+        cfg = SimpleNamespace(max_pairing_iterations=20)
+
+        def update(self, displacement):
+            state["searches"] += 1
+            if "kick" in state:
+                state["residual"] = max(state["residual"], state.pop("kick"))
+
+    loop = ContactLoop(Pairing(), newton, lambda: state["residual"], lambda: None, rtol, atol)
+    res = loop.pairing_rounds()
+    target = rtol * 16.0
+    assert asked[0] is None and all(s == pytest.approx(target) for s in asked[1:])
+    assert len(asked) >= 3                           # the pairing moved more than once
+    assert res.consistent and state["residual"] <= target

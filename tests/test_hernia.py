@@ -23,7 +23,7 @@ pytestmark = pytest.mark.slow     # every test here solves a scene: not in the q
 MECHANICS_ONLY = ["scene.physics=['mechanics','contact']", "mechanics.prescribed.s_start_cm=3.5",
                   "mechanics.prescribed.s_end_cm=6.0", "mechanics.prescribed.amplitude=0.8",
                   "mechanics.prescribed.ramp_time_s=1.0", "mechanics.constriction.closing_steps=3",
-                  "output.fields=false"]
+                  "output.fields=false", "mechanics.newton_rtol=1e-9"]  # runs compared to 1e-6
 
 
 def _gather(values) -> np.ndarray:

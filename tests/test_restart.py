@@ -36,7 +36,8 @@ from conftest import child_env, read_probes, read_summary, run_cli, under_mpirun
 
 COARSE = ["geometry.tube.mesh_size_cm=0.5", "geometry.tube.contact_mesh_size_cm=0.35",
           "output.fields=false", "output.lumen_probes=8", "coupling.mechanics_every=10",
-          "warmup.duration_s=20", "time.output_interval_s=1.0"]
+          "warmup.duration_s=20", "time.output_interval_s=1.0",
+          "mechanics.newton_rtol=1e-9"]   # compared to 1e-8: Newton well below it
 CABLE = ["ep-cable", "--set", "time.end_time_s=3", "--set", "checkpoint.interval_s=1",
          "--set", "output.fields=false"]
 

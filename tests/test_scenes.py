@@ -17,7 +17,8 @@ from parallel_gut import simulation
 pytestmark = pytest.mark.slow     # every test here solves a scene: not in the quick tier
 
 COARSE = ["geometry.tube.mesh_size_cm=0.5", "geometry.tube.contact_mesh_size_cm=0.35",
-          "output.fields=false", "output.lumen_probes=8", "coupling.mechanics_every=10"]
+          "output.fields=false", "output.lumen_probes=8", "coupling.mechanics_every=10",
+          "mechanics.newton_rtol=1e-9"]   # runs compared to 1e-9: Newton below it
 WINDOW = ["warmup.duration_s=20", "time.end_time_s=24", "time.output_interval_s=1.0"]
 
 

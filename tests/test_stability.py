@@ -20,7 +20,7 @@ FIELDS = ("smc_potential", "smc_recovery", "icc_potential", "icc_recovery")
 CABLE = ["ep-cable", "--set", "output.fields=false"]
 # the window these tests were written for: the first coupled second after a 100 s warm-up
 SHORT_MESENTERY = ["mesentery", "--set", "output.fields=false", "--set", "warmup.duration_s=100",
-                   "--set", "time.end_time_s=101"]
+                   "--set", "time.end_time_s=101", "--set", "mechanics.newton_rtol=1e-9"]
 
 
 def _run_script(script: str, args, cwd, ranks: int = 1, timeout: int = 600):

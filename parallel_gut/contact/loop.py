@@ -8,7 +8,9 @@ supplies three callables and its tolerances; the contact is a
 
     loop = ContactLoop(contact, newton, residual_norm, displacement, rtol, atol)
 
-- ``newton() -> SolveResult``: one SNES solve from the current state (SNESProblem.solve);
+- ``newton(stop_below) -> SolveResult``: one SNES solve from the current state
+  (SNESProblem.solve), which may stop once ||F|| <= ``stop_below`` (None: its own
+  tolerances only);
 - ``residual_norm() -> float``: ||F|| at the current state with the current pairing;
 - ``displacement() -> fem.Function``: the displacement on the contact's space, synchronised
   with the current state (a mixed solver copies its u part first);
@@ -21,7 +23,8 @@ Pairing rounds, :meth:`ContactLoop.pairing_rounds` (per load increment)::
         search at the current displacement
         k > 0 and ||F|| <= max(rtol ||F_0||, atol)  ->  consistent, stop
                               (||F_0||: round 0's residual, after its search)
-        Newton solve          (failed -> stop, not consistent)
+        Newton solve          (failed -> stop, not consistent; from round 1 on it stops
+                               at max(rtol ||F_0||, atol) too: the test's own target)
     all rounds solved: search once more and apply the same test (``consistent`` says)
 
 This residual test is the one staleness test: it asks whether the solution is still
@@ -82,8 +85,8 @@ class ContactLoop:
         self.contact, self.newton, self.residual_norm = contact, newton, residual_norm
         self.displacement, self.rtol, self.atol = displacement, rtol, atol
 
-    def _solve(self, res: LoopResult) -> None:
-        result = self.newton()
+    def _solve(self, res: LoopResult, stop_below: float | None = None) -> None:
+        result = self.newton(stop_below)
         res.last = result
         res.newton_its += result.newton_its
         res.krylov_its += result.krylov_its
@@ -106,7 +109,9 @@ class ContactLoop:
                 return res
             if reference is None:
                 reference = self.residual_norm()
-            self._solve(res)
+                self._solve(res)
+            else:       # the step's target, not rtol times this round's small residual
+                self._solve(res, max(self.rtol * reference, self.atol))
             if not res.last.converged:
                 res.consistent = False
                 return res

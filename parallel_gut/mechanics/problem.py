@@ -123,9 +123,10 @@ class Mechanics:
         self.bcs = self._dirichlet_bcs(dirichlet)
         self.problem, self._fieldsplit = snes_problem(
             self.forms, self.state, self.bcs, self.spaces, cfg.linear_solver, prefix,
-            **self._contact_hooks())
+            cfg.newton_rtol, **self._contact_hooks())
         #: the contact loop (pairing rounds, outer loop); without contact a round is one solve
-        self.loop = ContactLoop(contact, lambda: self.problem.solve(),
+        self.loop = ContactLoop(contact,
+                                lambda stop_below=None: self.problem.solve(stop_below),
                                 lambda: self.problem.residual_norm(),
                                 self._current_displacement,
                                 *self.problem.snes.getTolerances()[:2])

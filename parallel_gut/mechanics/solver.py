@@ -143,11 +143,13 @@ class FieldSplit:
 
 
 def snes_problem(forms, state, bcs, spaces, linear_solver: str, prefix: str = PREFIX,
+                 newton_rtol: float = SNES_DEFAULTS["snes_rtol"],
                  **hooks) -> tuple[SNESProblem, FieldSplit | None]:
     """The SNES problem for ``forms`` (:class:`~parallel_gut.mechanics.forms.MechanicsForms`)
-    with the ``linear_solver`` preset as defaults; with a fieldsplit PC (by the preset or the
-    user's ``-<prefix>pc_type``), the splits and the pressure mass in the preconditioner."""
-    defaults = {**SNES_DEFAULTS, **SOLVER_OPTIONS[linear_solver]}
+    with the ``linear_solver`` preset and ``newton_rtol`` as defaults; with a fieldsplit PC
+    (by the preset or the user's ``-<prefix>pc_type``), the splits and the pressure mass in
+    the preconditioner."""
+    defaults = {**SNES_DEFAULTS, "snes_rtol": newton_rtol, **SOLVER_OPTIONS[linear_solver]}
     replace_defaults(prefix, defaults)
     fieldsplit = None
     if PETSc.Options().getString(prefix + "pc_type", "") == "fieldsplit":

@@ -178,8 +178,11 @@ class SNESProblem:
         saved.copy(compat.petsc_vec(self.state))
         return norm
 
-    def solve(self) -> SolveResult:
-        """Newton from the current state; on failure the state is restored.
+    def solve(self, stop_below: float | None = None) -> SolveResult:
+        """Newton from the current state; on failure the state is restored. ``stop_below``:
+        an absolute residual norm at which this solve may stop too (a contact round after the
+        first of a step needs only reach the step's own target, not rtol times its own,
+        already small, starting residual).
 
         A lagged preconditioner (``snes_lag_preconditioner`` > 1) can go stale within its
         lag when contact switches on or a stiff spring engages, and the Krylov solve then
@@ -191,7 +194,7 @@ class SNESProblem:
         vec.copy(self.x)
         start = self._start
         self.x.copy(start)
-        result = self._newton()
+        result = self._newton(stop_below)
         lag_key = self.prefix + "snes_lag_preconditioner"
         lag = PETSc.Options().getInt(lag_key, 1)
         if result.reason == PETSc.SNES.ConvergedReason.DIVERGED_LINEAR_SOLVE and lag > 1:
@@ -200,7 +203,7 @@ class SNESProblem:
             PETSc.Options().setValue(lag_key, 1)
             self.snes.setFromOptions()
             try:
-                retry = self._newton()
+                retry = self._newton(stop_below)
             finally:
                 PETSc.Options().setValue(lag_key, lag)
                 self.snes.setFromOptions()
@@ -213,9 +216,15 @@ class SNESProblem:
         self._copy_in(self.x if result.converged else start)
         return result
 
-    def _newton(self) -> SolveResult:
+    def _newton(self, stop_below: float | None = None) -> SolveResult:
         self._norms = []
-        self.snes.solve(None, self.x)
+        rtol, atol, stol, max_it = self.snes.getTolerances()
+        if stop_below is not None and stop_below > atol:
+            self.snes.setTolerances(atol=stop_below)
+        try:
+            self.snes.solve(None, self.x)
+        finally:
+            self.snes.setTolerances(atol=atol)
         reason = self.snes.getConvergedReason()
         return SolveResult(reason > 0, reason, self.snes.getIterationNumber(),
                            self.snes.getLinearSolveIterations(), list(self._norms))

@@ -193,6 +193,10 @@ class MechanicsConfig:
                                  "iteration, FGMRES to 1e-8) or 'direct' (MUMPS LU)",
                                  choices=("fieldsplit", "fieldsplit-boomeramg", "fieldsplit-gamg",
                                           "fieldsplit-legacy", "direct"))
+    newton_rtol: float = setting(1e-9, "Newton's relative residual tolerance (the default of "
+                                 "-mech_snes_rtol; the coupled scenes take 1e-6, four orders "
+                                 "below their discretisation error: bench mechanics-levers) [-]",
+                                 min=1e-14, max=1e-2)
     zeta_factor: float = setting(0.1, "P1-P1 pressure stabilisation zeta = zeta_factor h^2 / mu "
                                  "(h: cell diameter) [-]", min=0.0, max=1e3)
     quadrature_degree: int = setting(0, "quadrature degree of the mechanics forms; 0 = 2 (P1-P1) "
