@@ -24,8 +24,11 @@ The first output beyond either prints one ``warning:`` line on rank 0; ``results
 """
 from __future__ import annotations
 
+import os
+
 import numpy as np
 from dolfinx import fem
+from mpi4py import MPI
 
 from parallel_gut import fields as field_file
 from parallel_gut.config import Config
@@ -170,7 +173,8 @@ class Recorder:
     def _diagnostics(self, t: float, report) -> dict:
         mech, contact = self.mechanics, self.contact
         entry = {"t_s": float(t), "max_displacement_cm": mech.max_displacement(),
-                 "volume_defect": mech.volume_change()}
+                 "volume_defect": mech.volume_change(),
+                 "rss_MiB": mech.comm.allreduce(resident_mib(), op=MPI.MAX)}
         if report is not None:
             entry.update(newton_its=report.newton_its, cutbacks=report.cutbacks,
                          krylov_its_per_newton=report.krylov_its_per_newton)
@@ -315,3 +319,28 @@ def _contact_force(stats: dict) -> float:
     are: docs/accuracy.md)."""
     pairs = stats.get("pairs", {"": stats})
     return float(sum(0.5 * sum(p["contact_force_norm"]) for p in pairs.values()))
+
+
+def resident_mib() -> float:
+    """This process's resident set size now [MiB] (Linux /proc; NaN elsewhere)."""
+    try:
+        with open("/proc/self/statm") as f:
+            pages = int(f.read().split()[1])
+    except (OSError, ValueError, IndexError):
+        return float("nan")
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def memory_after_first_contact(history: list) -> dict:
+    """The largest rank's resident memory at the first output with contact and its growth
+    to the largest after it (issue 26: contact onsets must not grow memory beyond the
+    largest pattern's); empty without contact."""
+    rss = [h.get("rss_MiB") for h in history]
+    first = next((i for i, h in enumerate(history) if h.get("active_contact_points")), None)
+    if first is None or rss[first] is None:
+        return {}
+    later = max(r for r in rss[first:] if r is not None)
+    return {"rss_at_first_contact_MiB": rss[first], "rss_max_after_first_contact_MiB": later,
+            "rss_growth_after_first_contact": later / rss[first] - 1.0,
+            "first_contact_s": history[first]["t_s"]}
+

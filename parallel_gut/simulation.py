@@ -41,7 +41,7 @@ from parallel_gut.failures import Interrupted, NumericalFailure
 from parallel_gut.io import checkpoint, signals
 from parallel_gut.io.output import RunOutput
 from parallel_gut.io.progress import Progress
-from parallel_gut.recorder import Recorder
+from parallel_gut.recorder import Recorder, memory_after_first_contact
 from parallel_gut.schedule import checkpoint_due, checkpoint_origin, output_times
 from parallel_gut.timing import Timer
 from parallel_gut.warmup import advance_ep, warm_up
@@ -404,7 +404,9 @@ def _summary(sim: Simulation, results: dict, window, warmup_info, restart) -> di
             "config": to_dict(cfg), "ranks": comm.size, "versions": compat.versions(),
             "mesh": mesh_info, "time_window_s": [float(window[0]), float(window[1])],
             "warmup": warmup_info, "restart": restart, "results": results,
-            "memory": {"peak_rss_per_rank_MiB": peak_kib / 1024.0},
+            "memory": {"peak_rss_per_rank_MiB": peak_kib / 1024.0,
+                       **memory_after_first_contact(
+                           results.get("mechanics", {}).get("history", []))},
             "phases": sim.timer.report()}
 
 
