@@ -244,3 +244,29 @@ def test_interpenetration_is_flagged_and_the_default_is_not(tmp_path, cli):
     assert r.returncode == 0 and "warning: model violation" not in r.stdout
     results = json.loads((default / "summary.json").read_text())["results"]
     assert results["violations"] == [] and results["max_penetration_over_h"] <= 0.01
+
+
+def test_the_stability_sweep_is_centred_on_the_default_scene():
+    """``bench stability``'s centre run is the default scene but for its window: the
+    configuration it runs differs from ``mesentery``'s only in the warm-up, the end time and
+    the field output (a pinned law, solver or element, as the map of issue 12 had, fails
+    this), and every swept default is the scene's value."""
+    from parallel_gut import config
+    from parallel_gut.bench import stability
+
+    def flat(table, prefix=""):
+        for key, value in table.items():
+            if isinstance(value, dict):
+                yield from flat(value, f"{prefix}{key}.")
+            else:
+                yield f"{prefix}{key}", value
+
+    default_case = next(c for c in stability.plan() if c["sweep"] == "default")
+    settings = stability._settings(default_case)
+    assert settings == stability.BASE
+    scene = dict(flat(config.to_dict(config.load(stability.SCENE, []))))
+    swept = dict(flat(config.to_dict(config.load(stability.SCENE, settings))))
+    differ = {k for k in scene if scene[k] != swept[k]}
+    assert differ <= {"warmup.duration_s", "time.end_time_s", "output.fields"}, differ
+    for name, key in stability.KEYS.items():
+        assert stability.DEFAULTS[name] == scene[key], name

@@ -1,21 +1,27 @@
 """``bench stability``: where the solvers of the default coupled scene hold, where they fail,
-and how (issue 12).
+and how (issue 12; refreshed on today's defaults in issue 26).
 
-Sweeps around the default ``mesentery`` scene (coarse mesh, the stored 100 s EP warm-up, a
-coupled window 100 -> :data:`END_TIME_S` s, no field output), one parameter at a time:
+Sweeps around the default ``mesentery`` scene, one parameter at a time. The centre of every
+sweep is the scene as users run it: :data:`DEFAULTS` is read from its configuration (law,
+beta, solver, element, Newton tolerance, mesh; tests/test_stability.py fails when the two
+differ); only the window is the bench's own (the stored 100 s EP warm-up, a coupled window
+100 -> :data:`END_TIME_S` s, no field output). The sweeps:
 
 * ``contact.penalty_scale`` over four decades (0.01 ... 100; default 1),
 * ``ep.dt_s`` over two decades (0.01 ... 1 s; default 0.1) with the mechanics interval held
   at 1 s (``coupling.mechanics_every`` = 1 s / dt), so that only the EP step changes,
 * ``coupling.mechanics_every`` 1 ... 20 (default 10),
 * the activation strength ``beta_l``, ``beta_c`` and both together, doubled from the
-  default 0.3 until a run fails (at most 9.6, :data:`BETAS`); the strains saturate at
+  default until a run fails (:data:`BETAS`); the strains saturate at
   ``mechanics.activation.max_shortening`` (0.5), so a last series raises that cap to its
   bound 0.9 at beta = 2.4,
-* the mesh size ``geometry.tube.mesh_size_cm`` from the coarse 0.35 cm to a medium 0.2 cm
-  (the contact-surface size scaled alike),
+* the mesh size ``geometry.tube.mesh_size_cm`` from 0.5 cm over the coarse 0.35 cm to a
+  medium 0.2 cm (the contact-surface size scaled alike),
 * ``contact.augmented_lagrangian`` on (default off; also with penalty_scale 0.01),
-* ``mechanics.linear_solver`` direct (default fieldsplit).
+* ``mechanics.linear_solver`` direct, fieldsplit-boomeramg and fieldsplit-legacy,
+* ``mechanics.element`` P2-P1,
+* the time-step cut-back: ``mechanics.increments.max_cutbacks`` 0 and 2 (default 8),
+* ``mechanics.newton_rtol`` 1e-9 and 1e-4.
 
 Every run is a subprocess, ``python -m parallel_gut mesentery --set ... --out DIR``, and is
 classified from its exit status and outputs:
@@ -50,17 +56,41 @@ from pathlib import Path
 
 import numpy as np
 
-from parallel_gut.bench.common import ISOCHORIC_LAW_03, prepare, pyplot, save
+from parallel_gut.bench.common import prepare, pyplot, save
 
 NAME = "stability"
 SCENE = "mesentery"
 END_TIME_S = 106.0
-# the law the committed map was measured on, pinned (a case's beta comes after it and wins)
-BASE = ["warmup.duration_s=100", f"time.end_time_s={END_TIME_S:g}", "output.fields=false",
-        *ISOCHORIC_LAW_03]
-DEFAULTS = {"penalty_scale": 1.0, "dt_s": 0.1, "mechanics_every": 10, "beta_l": 0.3,
-            "beta_c": 0.3, "max_shortening": 0.5, "mesh_size_cm": 0.35,
-            "augmented_lagrangian": False, "linear_solver": "fieldsplit"}
+#: the window: the first 6 coupled seconds after a 100 s warm-up (the law, solver, element,
+#: tolerances and mesh are the default scene's, read from it below)
+BASE = ["warmup.duration_s=100", f"time.end_time_s={END_TIME_S:g}", "output.fields=false"]
+#: swept parameter -> its configuration key
+KEYS = {"penalty_scale": "contact.penalty_scale", "dt_s": "ep.dt_s",
+        "mechanics_every": "coupling.mechanics_every",
+        "beta_l": "mechanics.activation.beta_l", "beta_c": "mechanics.activation.beta_c",
+        "max_shortening": "mechanics.activation.max_shortening",
+        "mesh_size_cm": "geometry.tube.mesh_size_cm",
+        "augmented_lagrangian": "contact.augmented_lagrangian",
+        "linear_solver": "mechanics.linear_solver", "element": "mechanics.element",
+        "max_cutbacks": "mechanics.increments.max_cutbacks",
+        "newton_rtol": "mechanics.newton_rtol"}
+
+
+def scene_defaults() -> dict:
+    """Every swept parameter's value in the default scene, read from its configuration (so
+    that the sweep's centre is the code users run; tests/test_stability.py checks it)."""
+    from parallel_gut import config
+    table = config.to_dict(config.load(SCENE, []))
+
+    def value(key):
+        node = table
+        for part in key.split("."):
+            node = node[part]
+        return node
+    return {name: value(key) for name, key in KEYS.items()}
+
+
+DEFAULTS = scene_defaults()
 CONTACT_MESH_RATIO = 0.25 / 0.35      # contact-surface size / mesh size of the scene
 TIMEOUT_S = 3600
 WORK = Path("results") / "stability-runs"
@@ -69,15 +99,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def _settings(p: dict) -> list[str]:
     """The --set list of one run's parameters (only those that differ from the scene's)."""
-    keys = {"penalty_scale": "contact.penalty_scale", "dt_s": "ep.dt_s",
-            "mechanics_every": "coupling.mechanics_every",
-            "beta_l": "mechanics.activation.beta_l", "beta_c": "mechanics.activation.beta_c",
-            "max_shortening": "mechanics.activation.max_shortening",
-            "augmented_lagrangian": "contact.augmented_lagrangian",
-            "linear_solver": "mechanics.linear_solver"}
     out = list(BASE)
-    for name, key in keys.items():
-        if p[name] != DEFAULTS[name]:
+    for name, key in KEYS.items():
+        if name != "mesh_size_cm" and p[name] != DEFAULTS[name]:
             value = str(p[name]).lower() if isinstance(p[name], bool) else p[name]
             out.append(f"{key}={value}")
     if p["mesh_size_cm"] != DEFAULTS["mesh_size_cm"]:
@@ -104,12 +128,17 @@ def plan(quick: bool = False) -> list[dict]:
     cases += [_case("mechanics_every", mechanics_every=n) for n in (1, 2, 5, 20)]
     cases += [_case("augmented_lagrangian", augmented_lagrangian=True),
               _case("augmented_lagrangian", augmented_lagrangian=True, penalty_scale=0.01)]
-    cases += [_case("linear_solver", linear_solver="direct")]
-    cases += [_case("mesh_size", mesh_size_cm=h) for h in (0.3, 0.25, 0.2)]
+    cases += [_case("linear_solver", linear_solver=v)
+              for v in ("direct", "fieldsplit-boomeramg", "fieldsplit-legacy")]
+    cases += [_case("mesh_size", mesh_size_cm=h) for h in (0.5, 0.3, 0.25, 0.2)]
+    cases += [_case("element", element="P2-P1")]
+    cases += [_case("max_cutbacks", max_cutbacks=n) for n in (0, 2)]
+    cases += [_case("newton_rtol", newton_rtol=v) for v in (1e-9, 1e-4)]
     return cases
 
 
-BETAS = (0.6, 1.2, 2.4, 4.8, 9.6)
+#: the activation strength doubled from the default's until a run fails
+BETAS = tuple(DEFAULTS["beta_l"] * 2 ** k for k in range(1, 6))
 #: the series run in order while they hold: each ends at its first run that fails (the
 #: activation strength "until the wall fails"); beyond beta ~ 1 the strains saturate at
 #: max_shortening, so the last series raises that cap (at beta = 2.4) towards its bound 0.9
@@ -323,7 +352,7 @@ COLOURS = {"converged": "tab:green", "recovered": "tab:olive", "flagged": "tab:o
 SWEEP_AXIS = {"penalty_scale": "penalty_scale", "ep_dt": "dt_s",
               "mechanics_every": "mechanics_every", "beta_l": "beta_l", "beta_c": "beta_c",
               "beta_both": "beta_l", "mesh_size": "mesh_size_cm",
-              "max_shortening": "max_shortening"}
+              "max_shortening": "max_shortening", "newton_rtol": "newton_rtol"}
 
 
 def _figure(runs: list[dict]):
@@ -331,8 +360,8 @@ def _figure(runs: list[dict]):
     on a log axis, a marker per run coloured by outcome."""
     plt = pyplot()
     rows = ["penalty_scale", "ep_dt", "mechanics_every", "beta_l", "beta_c", "beta_both",
-            "max_shortening", "mesh_size"]
-    fig, ax = plt.subplots(figsize=(9.5, 5.2))
+            "max_shortening", "mesh_size", "newton_rtol"]
+    fig, ax = plt.subplots(figsize=(10.5, 6.4), layout="constrained")
     default = next((r for r in runs if r["sweep"] == "default"), None)
     for y, sweep in enumerate(rows):
         key = SWEEP_AXIS[sweep]
@@ -344,27 +373,34 @@ def _figure(runs: list[dict]):
             if r is not default:   # labels alternate above and below: close points
                 ax.annotate(f"{r[key]:g}", (x, y), textcoords="offset points",
                             xytext=(0, 8 if i % 2 == 0 else -15), ha="center", fontsize=7)
-    # the on/off switches as extra rows
-    extra = [("augmented_lagrangian", lambda r: r["augmented_lagrangian"], "AL on"),
-             ("linear_solver", lambda r: r["linear_solver"] == "direct", "direct LU")]
-    for i, (sweep, _, label) in enumerate(extra):
+    # the switches and choices as extra rows: one square per variant, spaced along x
+    extra = [("augmented_lagrangian", lambda r: "AL on" + (
+                  "" if r["penalty_scale"] == DEFAULTS["penalty_scale"]
+                  else f", penalty {r['penalty_scale']:g}")),
+             ("linear_solver", lambda r: r["linear_solver"]),
+             ("element", lambda r: r["element"]),
+             ("max_cutbacks", lambda r: f"{r['max_cutbacks']} cut-backs")]
+    for i, (sweep, label) in enumerate(extra):
         y = len(rows) + i
         for j, r in enumerate(r for r in runs if r["sweep"] == sweep):
-            x = 1.0 if r["penalty_scale"] == 1.0 else r["penalty_scale"]
+            x = 2.0 ** j
             ax.scatter(x, y, s=90, color=COLOURS.get(r["outcome"], "tab:red"), edgecolor="k",
                        marker="s", zorder=3)
-            ax.annotate(label + ("" if r["penalty_scale"] == 1.0
-                                 else f", penalty {r['penalty_scale']:g}"), (x, y),
-                        textcoords="offset points", xytext=(0, 8), ha="center", fontsize=7)
+            ax.annotate(label(r), (x, y), textcoords="offset points", xytext=(0, 8),
+                        ha="center", fontsize=7)
     labels = ["penalty_scale", "ep.dt_s (mech. every 1 s)", "mechanics_every",
               "beta_l", "beta_c", "beta_l = beta_c", "max_shortening (beta 2.4)",
-              "mesh_size_cm"] + \
-        ["augmented Lagrangian", "direct solver"]
+              "mesh_size_cm", "newton_rtol"] + \
+        ["augmented Lagrangian", "linear solver", "element", "cut-backs allowed"]
     ax.set_yticks(range(len(labels)), labels)
     ax.set_xscale("log")
     ax.axvline(1.0, color="0.6", ls="--", lw=1)
-    ax.set_xlabel("value / default (defaults: penalty 1, dt 0.1 s, every 10, beta 0.3, "
-                  "max_shortening 0.5, h 0.35 cm)")
+    d = DEFAULTS
+    ax.set_xlabel(f"value / default (defaults: penalty {d['penalty_scale']:g}, dt "
+                  f"{d['dt_s']:g} s, every {d['mechanics_every']}, beta {d['beta_l']:g}, "
+                  f"max_shortening {d['max_shortening']:g}, h {d['mesh_size_cm']:g} cm, "
+                  f"Newton rtol {d['newton_rtol']:g}, {d['element']}, "
+                  f"{d['linear_solver']}); square rows: one variant each")
     ax.set_ylim(-0.7, len(labels) - 0.3)
     for outcome, colour in COLOURS.items():
         if any(r["outcome"] == outcome for r in runs):
