@@ -10,7 +10,8 @@
 # continues from that checkpoint into OUT.cont1, then OUT.cont2, ... -- each a complete
 # output directory for its stretch of time. At most MAX_REQUEUES continuations: the count
 # is kept in the file OUT.requeues (a requeue for another reason, e.g. a node failure,
-# repeats the current stretch from the same checkpoint).
+# repeats the current stretch from the same checkpoint). A run stopped before its warm-up
+# (meshing, setting up) also exits 75 but has no checkpoint: the job is not requeued.
 # Environment: SETUP (shell commands run first, in every stretch: the site's environment,
 # e.g. "module load openmpi; source ~/venvs/pg/bin/activate", or ". ./site-env.sh"), PY (the
 # python; default VENV/bin/python, VENV default .venv), OUT (default
@@ -57,7 +58,11 @@ status=0
 srun "$PY" -m parallel_gut run ${ours[@]+"${ours[@]}"} ${restart[@]+"${restart[@]}"} \
   --out "$dir" "$@" || status=$?
 
-if [ "$status" -eq "$EX_TEMPFAIL" ]; then
+if [ "$status" -eq "$EX_TEMPFAIL" ] && [ ! -e "$dir/checkpoint/meta.json" ]; then
+  # stopped before the warm-up (meshing, setting up): nothing to continue from
+  echo "run-scene: stopped before the run had a state to keep (no $dir/checkpoint);" \
+       "not requeued: submit the job again" >&2
+elif [ "$status" -eq "$EX_TEMPFAIL" ]; then
   if [ "$n" -ge "$MAX_REQUEUES" ]; then
     echo "run-scene: interrupted again after $n continuations (MAX_REQUEUES=$MAX_REQUEUES);" \
          "continue by hand with --restart $dir/checkpoint" >&2

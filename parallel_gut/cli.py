@@ -30,6 +30,7 @@ directory (an earlier complete one stays). An error that only one rank sees ends
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import sys
 import time
@@ -166,10 +167,28 @@ def _fail(comm, message: str) -> int:
     return EXIT_INPUT
 
 
+def _command(ours: list[str]) -> str:
+    """The command our arguments ask for: ``run`` unless the first names another (or help,
+    or the version)."""
+    words = [a for a in ours if a not in ("-v", "--verbose")]
+    return words[0] if words and words[0] in COMMANDS + ("-h", "--help", "--version") \
+        else "run"
+
+
 def main(argv: list[str] | None = None) -> int:
-    """The command line; returns the exit status (parallel_gut/failures.py) on every rank."""
+    """The command line; returns the exit status (parallel_gut/failures.py) on every rank.
+    A run notes stop signals from here on (parallel_gut/io/signals.py), before PETSc, MPI
+    and dolfinx are imported: whenever one comes, the run ends cleanly with status 75."""
     argv = sys.argv[1:] if argv is None else list(argv)
     ours, petsc = split_petsc_args(argv)
+    from parallel_gut.io import signals
+    with signals.handled() if _command(ours) == "run" else contextlib.nullcontext():
+        return _initialised(argv, ours, petsc)
+
+
+def _initialised(argv: list[str], ours: list[str], petsc: list[str]) -> int:
+    """PETSc (with its options, before anything else imports it) and MPI initialised, the
+    command run, and every rank ended by :func:`_leave`."""
     import petsc4py
     petsc4py.init([sys.argv[0]] + petsc)
     from mpi4py import MPI
@@ -193,12 +212,13 @@ def main(argv: list[str] | None = None) -> int:
 
 def _main(ours: list[str], comm) -> int:
     verbose = any(a in ("-v", "--verbose") for a in ours)
+    command = _command(ours)
     ours = [a for a in ours if a not in ("-v", "--verbose")]
     if verbose:  # the compiler's records go to the root logger, which may have no handler
         logging.basicConfig(level=logging.INFO, stream=sys.__stderr__)
     else:
         logging.getLogger().addFilter(_QuietCompiler(comm.rank))
-    if not ours or ours[0] not in COMMANDS + ("-h", "--help", "--version"):
+    if command == "run" and ours[:1] != ["run"]:
         ours = ["run"] + ours
     try:
         args = _parser().parse_args(ours)
@@ -385,7 +405,8 @@ def _run(cfg, args, comm) -> int:
     """Run the scene; map each way a run can end to its exit status (parallel_gut.failures)."""
     from parallel_gut import simulation
     from parallel_gut.config import ConfigError
-    from parallel_gut.failures import EXIT_INTERRUPTED, EXIT_NUMERICAL, Interrupted, NumericalFailure
+    from parallel_gut.failures import (EXIT_INTERRUPTED, EXIT_NUMERICAL, Interrupted,
+                                       NumericalFailure, Stopped)
     from parallel_gut.io.checkpoint import CheckpointError, find as find_checkpoint
     from parallel_gut.io.output import OutputError
     from parallel_gut.mesh import GeometryError
@@ -406,10 +427,16 @@ def _run(cfg, args, comm) -> int:
             print(f"failed: {failure} (step {failure.step}, t = {failure.time_s:g} s, "
                   f"{failure.quantity}); {kept}", file=sys.stderr, flush=True)
         return EXIT_NUMERICAL
-    except Interrupted as stop:
+    except Interrupted as stop:       # in the warm-up or the window: a checkpoint
         if comm.rank == 0:
-            print(f"interrupted at t = {stop.time_s:g} s; continue with: --restart "
+            print(f"interrupted: signal {(stop.summary or {}).get('signal')} during "
+                  f"{stop.phase} at t = {stop.time_s:g} s; continue with: --restart "
                   f"{stop.checkpoint} --out DIR", file=sys.stderr, flush=True)
+        return EXIT_INTERRUPTED
+    except Stopped as stop:           # before: nothing written (io/signals.py)
+        if comm.rank == 0:
+            print(f"stopped: signal {stop.signal} during {stop.phase}; nothing to keep, "
+                  "rerun the same command", file=sys.stderr, flush=True)
         return EXIT_INTERRUPTED
     except OutputError as err:  # unwritable or full output directory (io/output.py); if
         return _fail(comm, str(err))  # only some ranks saw it, _leave ends the others

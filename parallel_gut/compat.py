@@ -51,6 +51,19 @@ def mixed_space(mesh, parts):
     return fem.FunctionSpace(mesh, ufl.MixedElement(elements))
 
 
+def gmsh_initialize(gmsh) -> None:
+    """``gmsh.initialize()`` without gmsh taking SIGINT, where it can be told not to: gmsh
+    4.11 and later set SIGINT to its default action in ``initialize`` unless
+    ``interruptible=False`` (and 4.13.1 never puts it back); 4.8 has no such argument and
+    does it when its module is first imported, its ``finalize`` putting back the handler of
+    that time (mesh/gmsh_build.py re-installs the run's handlers after both)."""
+    import inspect
+    if "interruptible" in inspect.signature(gmsh.initialize).parameters:
+        gmsh.initialize(interruptible=False)
+    else:
+        gmsh.initialize()
+
+
 def model_to_mesh(model, comm, rank: int = 0, gdim: int = 3):
     """gmsh model -> (mesh, cell_tags, facet_tags), ghosted by shared facet on both versions."""
     from dolfinx.io import gmshio

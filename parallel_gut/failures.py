@@ -8,8 +8,11 @@
        step, the time and the quantity; the output directory holds a checkpoint of the last
        good state and a summary with ``"failed"``; a mechanics step that gave up after its
        cut-backs is the :class:`MechanicsDivergence` kind of it
- 75    interrupted by a signal (EX_TEMPFAIL, :class:`Interrupted`): a checkpoint and a summary
-       with ``"interrupted": true`` were written; ``--restart DIR/checkpoint`` continues
+ 75    interrupted by a signal (EX_TEMPFAIL: try again). In the warm-up or the window
+       (:class:`Interrupted`): a checkpoint and a summary with ``"interrupted": true`` were
+       written; ``--restart DIR/checkpoint`` continues. Before them -- start-up, meshing,
+       setting up (:class:`Stopped`) -- there was nothing worth keeping: nothing was written
+       and the same command starts the run again
  1     anything else (a bug): every rank ends, the message is printed
 =====  =====================================================================================
 """
@@ -50,8 +53,23 @@ class MechanicsDivergence(NumericalFailure):
 
 
 class Interrupted(Exception):
-    """A stop signal arrived; the run finished its step, checkpointed and stopped."""
+    """A stop signal arrived; the run finished its step, checkpointed and stopped, in
+    ``phase`` ("warm-up" or "window")."""
 
-    def __init__(self, time_s: float, checkpoint: str, summary: dict | None = None):
+    def __init__(self, time_s: float, checkpoint: str, summary: dict | None = None,
+                 phase: str = "window"):
         super().__init__(f"interrupted at t = {time_s:g} s")
         self.time_s, self.checkpoint, self.summary = float(time_s), checkpoint, summary
+        self.phase = phase
+
+
+class Stopped(Exception):
+    """A stop signal arrived before the run had a state worth keeping: every rank stopped at
+    the same check after (or inside) ``phase`` -- "start-up", "meshing", "setting up" --, no
+    output directory was made (an earlier complete one is untouched; the mesh cache and the
+    compiled forms, caches, are kept as far as they got), and the same command starts the
+    run again. ``signal``: the name of the signal the ranks agreed on."""
+
+    def __init__(self, phase: str, signal: str):
+        super().__init__(f"signal {signal} during {phase}")
+        self.phase, self.signal = phase, signal

@@ -130,29 +130,38 @@ def build(cfg: Config, comm=MPI.COMM_WORLD, timer: Timer | None = None) -> Simul
     progress = Progress(comm, min_interval_s=PROGRESS_INTERVAL_S)
     physics = set(cfg.scene.physics)
     pathologies = pathology.configured(cfg)
+    # Stop checks (collective, io/signals.py): a signal before the warm-up ends the run with
+    # nothing to keep (failures.Stopped) at the next check: after each phase, and after each
+    # model of the set-up (whose forms a first run compiles).
     progress.begin("meshing", what=f"({cfg.geometry.kind}; a first run on this mesh meshes "
                    "with gmsh, later ones read meshes/)")
     with timer.phase("geometry"):
-        domain = mesh.build(cfg.geometry, comm)
+        domain = mesh.build(cfg.geometry, comm)      # (a gmsh mesh is cached by then)
         for p in pathologies:
             domain = p.retag(domain)
+    signals.check("meshing", comm)
     progress.begin("setting up", what="(models and forms; a first run compiles the forms)")
+    set_up = lambda: signals.check("setting up", comm)  # noqa: E731 -- after each model
     with timer.phase("setup"):
         ep = integrator = mechanics = contact = None
         if "ep" in physics:
             from parallel_gut.ep import Electrophysiology, make_integrator
             ep = Electrophysiology(domain, cfg.ep)
+            set_up()
             integrator = make_integrator(ep, timer=timer)
+            set_up()
         if "mechanics" in physics:
             from parallel_gut.mechanics import Mechanics, MixedSpaces
             spaces = MixedSpaces(domain.mesh, cfg.mechanics.element)
             if "contact" in physics and cfg.contact.enabled:
                 contact = _self_contact(cfg, domain, spaces, pathologies, timer)
+                set_up()
             mechanics = Mechanics(domain, cfg.mechanics, spaces=spaces, contact=contact,
                                   timer=timer,
                                   extra_terms=[p.residual_terms for p in pathologies])
         coupling = StaggeredCoupling(cfg, comm, has_ep=ep is not None)
         recorder = Recorder(cfg, domain, ep, mechanics, contact)
+    set_up()
     return Simulation(cfg, comm, timer, domain, coupling, recorder, ep, integrator,
                       mechanics, contact, pathologies, progress=progress)
 
@@ -278,7 +287,8 @@ def run(sim: Simulation, out_dir, restart: str | None = None) -> dict:
         except NumericalFailure as failure:
             _end_failed(sim, output, failure, window)
             raise
-    raise Interrupted(t_stop, str(Path(out_dir) / "checkpoint"), summary)
+    raise Interrupted(t_stop, str(Path(out_dir) / "checkpoint"), summary,
+                      phase="warm-up" if t_stop < window["origin"] - 1e-12 else "window")
 
 
 def _run_in(sim: Simulation, output: RunOutput, window: dict) -> dict:
@@ -384,7 +394,9 @@ def _end_failed(sim: Simulation, output: RunOutput, failure: NumericalFailure,
 
 
 def run_scene(cfg: Config, out_dir, comm=MPI.COMM_WORLD, restart: str | None = None) -> dict:
-    """Build and run the scene ``cfg`` (the Hertz benchmark scene included)."""
+    """Build and run the scene ``cfg`` (the Hertz benchmark scene included). A stop signal
+    that came before (the command line notes them from its start) ends it here."""
+    signals.check("start-up", comm)
     if "hertz" in cfg.scene.physics:
         from parallel_gut.verification import hertz
         return hertz.run(cfg, out_dir, comm)

@@ -19,6 +19,7 @@ longer ``@pytest.mark.timeout``. A shared temporary folder under MPI is pytest-m
 
 Helpers for the tests that run the program in a subprocess: :func:`child_env`,
 :func:`under_mpirun`, :func:`run_cli` (and the ``cli`` fixture: run_cli in ``tmp_path``),
+:func:`run_and_signal` (a run sent a signal when its output says so),
 and for reading a run's output folder: :func:`read_probes`, :func:`read_summary`.
 """
 from __future__ import annotations
@@ -27,6 +28,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -94,6 +96,54 @@ def run_cli(args, cwd, ranks: int = 1, timeout: int = 600, fault=(), **env):
     return subprocess.run(cli_command(list(args), ranks, fault), cwd=cwd,
                           env=child_env(**env), capture_output=True, text=True,
                           timeout=timeout)
+
+
+def rank_process(launcher_pid: int, rank: int) -> int:
+    """The pid of rank ``rank`` of the ``mpirun`` whose pid is ``launcher_pid``: its child
+    whose environment says ``OMPI_COMM_WORLD_RANK=rank`` (Open MPI 4.1's mpirun starts the
+    local ranks itself)."""
+    wanted = f"OMPI_COMM_WORLD_RANK={rank}".encode()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            parent = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            if parent == launcher_pid and \
+                    wanted in (stat.parent / "environ").read_bytes().split(b"\0"):
+                return int(stat.parent.name)
+        except (OSError, ValueError, IndexError):   # a process that ended meanwhile
+            continue
+    raise LookupError(f"no rank {rank} among the children of mpirun {launcher_pid}")
+
+
+def run_and_signal(args, cwd, sig, *, when, ranks: int = 1, to: int | None = None,
+                   second_after: float | None = None, timeout: float = 300, **env):
+    """Start ``python -m parallel_gut ARGS`` in ``cwd`` (under mpirun for ranks > 1, with
+    :func:`child_env` and ``env``), and once ``when(stdout, stderr)`` -- the texts so far,
+    looked at every 20 ms -- is true send ``sig``: to the started process (mpirun, or the
+    single rank), or with ``to=R`` to rank R's process only; optionally the same signal again
+    ``second_after`` seconds later. Returns (exit status, stdout, stderr, seconds from the
+    first signal to the exit)."""
+    out, err = Path(cwd, "stdout.txt"), Path(cwd, "stderr.txt")
+    with open(out, "w") as fo, open(err, "w") as fe:
+        proc = subprocess.Popen(cli_command(list(args), ranks), cwd=cwd, env=child_env(**env),
+                                stdout=fo, stderr=fe, text=True)
+    start = time.monotonic()
+    try:
+        while not when(out.read_text(), err.read_text()):
+            if proc.poll() is not None or time.monotonic() - start > timeout:
+                raise AssertionError(f"run ended or hung before the signal:\n{err.read_text()}")
+            time.sleep(0.02)
+        target = proc.pid if to is None or ranks == 1 else rank_process(proc.pid, to)
+        sent = time.monotonic()
+        os.kill(target, sig)
+        if second_after is not None:
+            time.sleep(second_after)
+            os.kill(target, sig)
+        status = proc.wait(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return status, out.read_text(), err.read_text(), time.monotonic() - sent
 
 
 @pytest.fixture

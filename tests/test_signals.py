@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, SAME_PARTITION, child_env, cli_command, read_probes, run_cli
+from conftest import ROOT, SAME_PARTITION, child_env, read_probes, run_and_signal, run_cli
 
 EXIT_INTERRUPTED = 75
 #: ep-tube with 2 s between outputs and a coupled step of one EP step (0.1 s): a stop
@@ -37,35 +37,19 @@ EP_TUBE = ["ep-tube", "--set", "time.end_time_s=8", "--set", "time.output_interv
 _run = functools.partial(run_cli, timeout=300, **SAME_PARTITION)
 
 
-def _run_and_signal(args, cwd, sig, *, ranks=1, when="progress", second_after=None,
-                    timeout=300):
-    """Start a run, send ``sig`` to the started process (mpirun, or the single rank) when
-    ``when`` happens ("progress": the first progress line; a Path: that directory exists),
-    and optionally the same signal again ``second_after`` seconds later. Returns
-    (exit status, stdout, stderr, seconds from the first signal to the exit)."""
-    out, err = Path(cwd, "stdout.txt"), Path(cwd, "stderr.txt")
-    with open(out, "w") as fo, open(err, "w") as fe:
-        proc = subprocess.Popen(cli_command(args, ranks), cwd=cwd, env=child_env(**SAME_PARTITION),
-                                stdout=fo, stderr=fe, text=True)
-    start = time.monotonic()
-    try:
-        while not (Path(when).is_dir() if isinstance(when, Path)
-                   else any(ln.startswith("window ") and " t = " in ln
-                                    for ln in out.read_text().splitlines())):
-            if proc.poll() is not None or time.monotonic() - start > timeout:
-                raise AssertionError(f"run ended or hung before the signal:\n{err.read_text()}")
-            time.sleep(0.02)
-        sent = time.monotonic()
-        proc.send_signal(sig)
-        if second_after is not None:
-            time.sleep(second_after)
-            proc.send_signal(sig)
-        status = proc.wait(timeout=timeout)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    return status, out.read_text(), err.read_text(), time.monotonic() - sent
+def _window_line(stdout: str, stderr: str) -> bool:
+    """The window's first progress line with a time has been printed."""
+    return any(ln.startswith("window ") and " t = " in ln for ln in stdout.splitlines())
+
+
+def _run_and_signal(args, cwd, sig, *, ranks=1, when=_window_line, second_after=None):
+    """:func:`conftest.run_and_signal` with one partition, the signal to the started
+    process (mpirun, or the single rank); ``when`` a Path: once that directory exists."""
+    if isinstance(when, Path):
+        folder = when
+        when = lambda out, err: folder.is_dir()  # noqa: E731
+    return run_and_signal(args, cwd, sig, when=when, ranks=ranks, second_after=second_after,
+                          **SAME_PARTITION)
 
 
 def _probes(folder) -> dict:
@@ -159,19 +143,74 @@ def test_a_second_signal_aborts_at_once_and_the_last_checkpoint_restarts(tmp_pat
     assert sorted(_probes(tmp_path / "resumed")) == [8.0, 16.0, 24.0]
 
 
+def _deliver(sig) -> None:
+    """Send ``sig`` to this process inside signals.handled() and wait until its handler has
+    run (it arrives through the receiving thread, and Python then runs the handler in the
+    main thread; the handler arms the abort: the default action)."""
+    os.kill(os.getpid(), sig)
+    for _ in range(500):
+        if signal.getsignal(sig) == signal.SIG_DFL:
+            return
+        time.sleep(0.01)
+    raise AssertionError(f"{sig.name} was not handled within 5 s")
+
+
 def test_handlers_only_flag_and_are_restored():
     from mpi4py import MPI
     from parallel_gut.io import signals
     before = {s: signal.getsignal(s) for s in signals.SIGNALS}
     with signals.handled():
         assert not signals.stop_requested(MPI.COMM_SELF)
-        os.kill(os.getpid(), signal.SIGUSR1)     # would end the process unhandled
+        _deliver(signal.SIGUSR1)                 # would end the process unhandled
         assert signals.stop_requested(MPI.COMM_SELF)
         assert signals.stop_signal() == "SIGUSR1"
         # the next one would abort at once
         assert all(signal.getsignal(s) == signal.SIG_DFL for s in signals.SIGNALS)
     assert {s: signal.getsignal(s) for s in signals.SIGNALS} == before
     assert signals.stop_signal() is None
+
+
+def test_inner_blocks_keep_the_flag_and_a_check_before_the_warm_up_stops():
+    """simulation.run's block inside the command line's keeps a signal noted before it; a
+    check before there is a state stops with the phase and the signal."""
+    from mpi4py import MPI
+    from parallel_gut.failures import Stopped
+    from parallel_gut.io import signals
+    with signals.handled():
+        _deliver(signal.SIGTERM)                   # would end the process unhandled
+        with signals.handled():
+            pass
+        with pytest.raises(Stopped) as stop:
+            signals.check("meshing", MPI.COMM_SELF)
+    assert (stop.value.phase, stop.value.signal) == ("meshing", "SIGTERM")
+    assert signals.stop_signal() is None
+
+
+def test_the_processes_a_run_starts_do_not_get_the_stop_signals():
+    """A child started inside the block (as the forms' C compiler is) has the stop signals
+    blocked: a signal to the whole process group (Ctrl-C, mpirun's forwarding, SLURM) does
+    not kill it. Outside the block they are as before."""
+    from parallel_gut.io import signals
+    ask = [sys.executable, "-c", "import signal; print(sorted(s.name for s in "
+           "signal.pthread_sigmask(signal.SIG_BLOCK, [])))"]
+    with signals.handled():
+        inside = subprocess.run(ask, capture_output=True, text=True, check=True).stdout
+    outside = subprocess.run(ask, capture_output=True, text=True, check=True).stdout
+    assert {"SIGINT", "SIGTERM", "SIGUSR1"} <= set(json.loads(inside.replace("'", '"')))
+    assert not {"SIGINT", "SIGTERM", "SIGUSR1"} & set(json.loads(outside.replace("'", '"')))
+
+
+def test_gmsh_leaves_the_stop_handlers_in_place():
+    """gmsh takes SIGINT (4.8: when imported, and its finalize puts back the handler of that
+    time; 4.11+: in initialize): through mesh/gmsh_build.py the run's handler stays, in a
+    gmsh session and after it."""
+    from parallel_gut.io import signals
+    from parallel_gut.mesh.gmsh_build import session
+    with signals.handled():
+        ours = signal.getsignal(signal.SIGTERM)
+        with session():
+            assert signal.getsignal(signal.SIGINT) is ours
+        assert signal.getsignal(signal.SIGINT) is ours
 
 
 # --------------------------------------------------------------------------------------------
@@ -216,6 +255,21 @@ def test_sbatch_template_signals_the_tasks():
     assert len(signal_opts) == 1
     assert signal_opts[0].startswith("--signal=USR1@")   # no B: -- the tasks get it
     assert "--requeue" in directives
+
+
+def test_sbatch_template_does_not_requeue_a_run_stopped_before_its_warm_up(tmp_path):
+    """srun stand-in: the line and exit status 75 of a run stopped while it was meshing --
+    without a checkpoint. The job must not requeue itself to a --restart of a checkpoint
+    that does not exist: it says so and exits 75."""
+    srun = """#!/bin/bash
+echo 'stopped: signal SIGUSR1 during meshing; nothing to keep, rerun the same command' >&2
+exit 75
+"""
+    results = _job_until_done(_stand_ins(tmp_path, srun), tmp_path, ["ep-tube"])
+    assert [r.returncode for r in results] == [EXIT_INTERRUPTED]
+    assert not (tmp_path / "scontrol.log").exists()
+    assert not (tmp_path / "results" / "pg-4242.requeues").exists()
+    assert "no results/pg-4242/checkpoint); not requeued" in results[0].stderr
 
 
 def test_sbatch_template_requeues_with_restart_up_to_the_cap(tmp_path):

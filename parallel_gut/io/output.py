@@ -349,7 +349,7 @@ _UNCLOSED: list = []
 
 def _collective(exc: BaseException) -> bool:
     """Whether an exception is raised on every rank alike (documented as such)."""
-    from parallel_gut.failures import Interrupted, NumericalFailure
+    from parallel_gut.failures import Interrupted, NumericalFailure, Stopped
     return (getattr(exc, "collective", False) is True
-            or isinstance(exc, (NumericalFailure, Interrupted))
+            or isinstance(exc, (NumericalFailure, Interrupted, Stopped))
             or type(exc).__name__ == "StopRequested")     # io/signals.py

@@ -68,8 +68,9 @@ def git_state() -> dict:
 
 
 def gmsh_version() -> str | None:
+    from parallel_gut.mesh.gmsh_build import gmsh_module   # (SIGINT stays the run's)
     try:
-        import gmsh
+        gmsh = gmsh_module()
     except ImportError:
         return None
     return getattr(gmsh, "__version__", None)

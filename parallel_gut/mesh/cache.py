@@ -36,7 +36,8 @@ def mesh_key(cfg: GeometryConfig) -> str:
         payload = {"slab": dataclasses.asdict(cfg.slab),
                    "zones": [dataclasses.asdict(z) for z in cfg.zones]}
         return "slab-" + hashlib.sha1(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:12]
-    import gmsh
+    from parallel_gut.mesh.gmsh_build import gmsh_module
+    gmsh = gmsh_module()            # (imported so that SIGINT stays the run's)
     tube = dataclasses.asdict(cfg.tube)
     if not tube["facing_edge"]:     # added later: meshes without it keep their keys
         del tube["facing_edge"]

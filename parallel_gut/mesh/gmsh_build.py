@@ -2,33 +2,59 @@
 
 An exception inside the model builder is caught on rank 0 and reported on every rank as a
 :class:`GeometryError` (a rank that raised inside a collective would hang the others).
+
+gmsh takes SIGINT from its caller (on import in 4.8, in ``initialize`` in 4.11+), which would
+let a Ctrl-C kill a run that is meant to stop cleanly (parallel_gut/io/signals.py): gmsh is
+imported (:func:`gmsh_module`) and run (:func:`session`) here with the run's stop handlers
+put back after each of those steps.
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 from parallel_gut import compat
+from parallel_gut.io import signals
 from parallel_gut.mesh.domain import GeometryError
+
+
+def gmsh_module():
+    """The gmsh module, the run's stop-signal handlers kept (gmsh 4.8 sets SIGINT to its
+    default action when first imported)."""
+    import gmsh
+    signals.reassert()
+    return gmsh
+
+
+@contextmanager
+def session():
+    """gmsh initialised (terminal output off) for the block and finalised after it, the
+    run's stop-signal handlers kept through both."""
+    gmsh = gmsh_module()
+    compat.gmsh_initialize(gmsh)
+    signals.reassert()
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        yield gmsh
+    finally:
+        gmsh.finalize()
+        signals.reassert()
 
 
 def build_on_rank0(comm, name: str, build, what: str, gdim: int = 3):
     """(mesh, cell_tags, facet_tags) of the gmsh model ``build()`` makes on rank 0 (model
     ``name``), distributed on ``comm``; ``what`` names the geometry in the error."""
-    import gmsh
-    error = None
-    gmsh.initialize()
-    gmsh.option.setNumber("General.Terminal", 0)
-    gmsh.model.add(name)
-    try:
-        if comm.rank == 0:
-            build()
-    except Exception as exc:  # reported on every rank below, never raised inside a collective
-        error = f"gmsh failed to build the {what}: {exc}"
-    error = comm.bcast(error, root=0)
-    if error:
-        gmsh.finalize()
-        raise GeometryError(error)
-    mesh, cell_tags, facet_tags = compat.model_to_mesh(gmsh.model, comm, 0, gdim=gdim)
-    gmsh.finalize()
-    return mesh, cell_tags, facet_tags
+    with session() as gmsh:
+        gmsh.model.add(name)
+        error = None
+        try:
+            if comm.rank == 0:
+                build()
+        except Exception as exc:  # reported on every rank below, never inside a collective
+            error = f"gmsh failed to build the {what}: {exc}"
+        error = comm.bcast(error, root=0)
+        if error:
+            raise GeometryError(error)
+        return compat.model_to_mesh(gmsh.model, comm, 0, gdim=gdim)
 
 
 def add_surface_groups(groups: dict, names: dict) -> None:

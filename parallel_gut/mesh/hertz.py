@@ -11,6 +11,7 @@ import numpy as np
 from parallel_gut import compat
 from parallel_gut.config import HertzConfig
 from parallel_gut.mesh.blocks import BOTTOM, FOUNDATION, SIDES, TOP, UPPER
+from parallel_gut.mesh.gmsh_build import session
 from parallel_gut.mesh.tags import CONTACT_1, CONTACT_2
 
 GAP_CM = 0.1                  # initial apex-to-foundation gap
@@ -23,10 +24,7 @@ def hertz_mesh(hc: HertzConfig, comm):
 
     The element size is mesh_size_contact_cm within refine_radius_cm of (0, 1.05) and grows
     linearly to mesh_size_far_cm over the same distance again."""
-    import gmsh
-    gmsh.initialize()
-    gmsh.option.setNumber("General.Terminal", 0)
-    try:
+    with session() as gmsh:     # (the run's stop-signal handlers kept)
         if comm.rank == 0:
             gmsh.model.add("hertz")
             geo = gmsh.model.geo
@@ -61,7 +59,4 @@ def hertz_mesh(hc: HertzConfig, comm):
                         "Mesh.MeshSizeFromCurvature"):
                 gmsh.option.setNumber(opt, 0)
             gmsh.model.mesh.generate(2)
-        mesh, cell_tags, facet_tags = compat.model_to_mesh(gmsh.model, comm, 0, gdim=2)
-    finally:
-        gmsh.finalize()
-    return mesh, cell_tags, facet_tags
+        return compat.model_to_mesh(gmsh.model, comm, 0, gdim=2)

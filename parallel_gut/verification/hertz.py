@@ -29,6 +29,7 @@ from petsc4py import PETSc
 from parallel_gut import compat
 from parallel_gut.config import Config, to_dict
 from parallel_gut.contact import SelfContact
+from parallel_gut.io import signals
 from parallel_gut.io.output import RunOutput, write_json
 from parallel_gut.io.probes import PointProbes
 from parallel_gut.mechanics.linear_elasticity import ElasticContactProblem
@@ -88,6 +89,7 @@ def simulate(cfg: Config, comm, timer: Timer | None = None) -> dict:
     hc = cfg.hertz
     with timer("geometry"):
         mesh, cell_tags, facet_tags = hertz_mesh(hc, comm)
+    signals.check("meshing", comm)   # a stop signal: nothing to keep (no checkpoints here)
     # The benchmark is solved in MPa (stresses, pressures and the penalty all in the unit of
     # E): with E ~ 1e7 kPa the residual's round-off would stall Newton's relative test.
     upper_E, foundation_E = hc.upper_E_MPa, hc.foundation_E_MPa
@@ -104,6 +106,7 @@ def simulate(cfg: Config, comm, timer: Timer | None = None) -> dict:
         probes = PointProbes(mesh, np.array([[0.0, 1.0 - 1e-9, 0.0],
                                              [0.0, 1.0 + GAP_CM + 1e-9, 0.0]]),
                              ["foundation_top", "upper_apex"])
+    signals.check("setting up", comm)
     schedule = [0.5 * GAP_CM, GAP_CM] + [GAP_CM + hc.indentation_cm * (k + 1) / hc.steps
                                          for k in range(hc.steps)]
     steps = []
@@ -128,6 +131,7 @@ def simulate(cfg: Config, comm, timer: Timer | None = None) -> dict:
             print(f"hertz: delta = {d:.4f} cm, load {-reaction[1]:9.3f} MPa cm, Newton "
                   f"{info['newton_its']:3d} in {info['solves']} solves, AL {info['al_iterations']}, "
                   f"penetration {stats['max_penetration_cm']:.2e} cm", flush=True)
+        signals.check("load steps", comm)
     wall = timer.elapsed() - t0
     load = steps[-1]["load"]
     a, p0 = hertz_line_contact(load, RADIUS_CM, E_star)
