@@ -168,11 +168,9 @@ def _fail(comm, message: str) -> int:
 
 
 def _command(ours: list[str]) -> str:
-    """The command our arguments ask for: ``run`` unless the first names another (or help,
-    or the version)."""
-    words = [a for a in ours if a not in ("-v", "--verbose")]
-    return words[0] if words and words[0] in COMMANDS + ("-h", "--help", "--version") \
-        else "run"
+    """The command our arguments ask for: ``run`` unless the first names another."""
+    words = [a for a in ours if a not in ("-v", "--verbose")] or ["run"]
+    return words[0] if words[0] in COMMANDS + ("-h", "--help", "--version") else "run"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -427,16 +425,9 @@ def _run(cfg, args, comm) -> int:
             print(f"failed: {failure} (step {failure.step}, t = {failure.time_s:g} s, "
                   f"{failure.quantity}); {kept}", file=sys.stderr, flush=True)
         return EXIT_NUMERICAL
-    except Interrupted as stop:       # in the warm-up or the window: a checkpoint
+    except (Interrupted, Stopped) as stop:   # a stop signal, with or without a checkpoint
         if comm.rank == 0:
-            print(f"interrupted: signal {(stop.summary or {}).get('signal')} during "
-                  f"{stop.phase} at t = {stop.time_s:g} s; continue with: --restart "
-                  f"{stop.checkpoint} --out DIR", file=sys.stderr, flush=True)
-        return EXIT_INTERRUPTED
-    except Stopped as stop:           # before: nothing written (io/signals.py)
-        if comm.rank == 0:
-            print(f"stopped: signal {stop.signal} during {stop.phase}; nothing to keep, "
-                  "rerun the same command", file=sys.stderr, flush=True)
+            print(stop.line(), file=sys.stderr, flush=True)
         return EXIT_INTERRUPTED
     except OutputError as err:  # unwritable or full output directory (io/output.py); if
         return _fail(comm, str(err))  # only some ranks saw it, _leave ends the others

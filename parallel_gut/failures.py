@@ -62,6 +62,13 @@ class Interrupted(Exception):
         self.time_s, self.checkpoint, self.summary = float(time_s), checkpoint, summary
         self.phase = phase
 
+    def line(self) -> str:
+        """The one line the command line prints (stderr): the signal, where, and how to
+        continue."""
+        return (f"interrupted: signal {(self.summary or {}).get('signal')} during "
+                f"{self.phase} at t = {self.time_s:g} s; continue with: --restart "
+                f"{self.checkpoint} --out DIR")
+
 
 class Stopped(Exception):
     """A stop signal arrived before the run had a state worth keeping: every rank stopped at
@@ -73,3 +80,7 @@ class Stopped(Exception):
     def __init__(self, phase: str, signal: str):
         super().__init__(f"signal {signal} during {phase}")
         self.phase, self.signal = phase, signal
+
+    def line(self) -> str:
+        """The one line the command line prints (stderr)."""
+        return f"stopped: {self}; nothing to keep, rerun the same command"
