@@ -30,11 +30,12 @@ step, and would otherwise kill the compiler and so fail the run.
 
 Other libraries' handlers: PETSc's (PetscPushSignalHandler) are not installed -- petsc4py's
 initialisation leaves SIGTERM, SIGINT and SIGUSR1 at their defaults (checked with sigaction
-on PETSc 3.18, 1 and 2 ranks), as does Open MPI in its ranks. gmsh takes SIGINT: 4.8 sets it
-to the default action when its module is first imported and puts back the handler of that
-time in ``finalize``; 4.11 and later do it in ``initialize`` unless ``interruptible=False``.
-So :mod:`parallel_gut.mesh.gmsh_build` imports and runs gmsh through
-:func:`parallel_gut.compat.gmsh_initialize` and calls :func:`reassert` after each step.
+on PETSc 3.18, 1 and 2 ranks, and 3.22), as does Open MPI in its ranks. gmsh takes SIGINT:
+4.8 sets it to the default action when its module is first imported and puts back the
+handler of that time in ``finalize``; 4.11 and later do it in ``initialize`` unless
+``interruptible=False`` (4.13.1 never puts it back). So :mod:`parallel_gut.mesh.gmsh_build`
+imports and runs gmsh through :func:`parallel_gut.compat.gmsh_initialize` and calls
+:func:`reassert` after each step.
 
 Who sends what (OpenMPI 4.1, SLURM): ``mpirun`` kills its ranks on SIGTERM and SIGINT
 itself but forwards SIGUSR1/SIGUSR2 to them; SLURM sends SIGTERM to every task at the time
