@@ -109,9 +109,9 @@ def test_a_signal_before_the_warm_up_stops_with_nothing_written(tmp_path, case):
     assert status == EXIT_INTERRUPTED, stderr
     assert "Traceback" not in stderr
     line = f"stopped: signal {sig.name} during {phase}; nothing to keep, rerun the same command"
-    own = _own_lines(stderr)        # (a first run of the scene on this machine compiles)
-    assert own == [COMPILING, line] if cold == "jit" else own[-1:] == [line] and \
-        own[:-1] in ([], [COMPILING]), stderr
+    # (the compiler's note: a cold cache, or a first run of the scene on this machine)
+    expected = [[COMPILING, line]] if cold == "jit" else [[line], [COMPILING, line]]
+    assert _own_lines(stderr) in expected, stderr
     assert _announced(stdout)[-1] == phase, stdout
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith("run")] == ["run"]
     assert [p.name for p in out.iterdir()] == ["summary.json"]
@@ -119,9 +119,11 @@ def test_a_signal_before_the_warm_up_stops_with_nothing_written(tmp_path, case):
     if cold == "mesh":      # meshed, distributed and cached before the check that stopped
         folders = list((tmp_path / "meshes").iterdir())
         assert [(f / "mesh.xdmf").is_file() for f in folders] == [True], folders
-    if cold == "jit":       # every form begun was compiled to the end
-        sources = list((tmp_path / "xdg" / "fenics").glob("libffcx_*.c"))
+    if cold == "jit":       # every form begun was compiled to the end, none failed
+        cache = tmp_path / "xdg" / "fenics"
+        sources = list(cache.glob("libffcx_*.c"))
         assert sources and all(s.with_suffix(".c.cached").is_file() for s in sources)
+        assert not list(cache.glob("*.c.failed"))
 
 
 def _interrupted_line(sig, phase: str, summary: dict, out: Path) -> str:
