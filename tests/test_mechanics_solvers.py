@@ -419,3 +419,46 @@ def test_a_stale_lagged_preconditioner_is_rebuilt_and_newton_still_converges():
     assert err < 1e-10 * MPI.COMM_WORLD.allreduce(float(np.max(np.abs(reference.x.array))),
                                                   op=MPI.MAX)
     assert PETSc.Options().getInt("lagged_snes_lag_preconditioner") == 4
+
+
+def _fail_next_linear_solve(ksp):
+    """Make the next Krylov solve of ``ksp`` end DIVERGED_MAX_IT at its first iteration (a
+    stand-in for a preconditioner gone stale), then give ``ksp`` PETSc's default
+    convergence test back for every solve after it."""
+    from petsc4py import PETSc
+
+    def fail_once(ksp, its, rnorm):
+        ksp.setConvergenceTest(None)                  # PETSc's default test from now on
+        return PETSc.KSP.ConvergedReason.DIVERGED_MAX_IT
+    ksp.setConvergenceTest(fail_once)
+
+
+@pytest.mark.mpi
+def test_a_failed_linear_solve_of_the_default_solver_is_recovered_before_any_cutback():
+    """The default preset (GAMG fieldsplit, lagged by 3 across solves): the second load step's
+    first Krylov solve is made to fail. SNESProblem rebuilds the preconditioner from the
+    current Jacobian and repeats the solve: the step converges without a cut-back, to the
+    displacement of the same steps without the fault (to Newton's tolerance), and the
+    rebuild is counted in the step's report and in the mechanics' totals."""
+    cfg = config.MechanicsConfig()
+    assert cfg.linear_solver == "fieldsplit"
+    domain = slab(2)
+    runs = {}
+    for faulted in (False, True):
+        mech = Mechanics(domain, cfg)
+        activate(mech, amplitude=0.4)
+        first = mech.solve()
+        activate(mech, amplitude=1.0)
+        if faulted:
+            _fail_next_linear_solve(mech.problem.snes.getKSP())
+        runs[faulted] = (first, mech.solve(), mech.displacement.x.array.copy(), mech.totals)
+    (first, clean, u_clean, totals_clean) = runs[False]
+    (_, recovered, u_recovered, totals) = runs[True]
+    assert first.fresh_pc_retries == 0 and clean.fresh_pc_retries == 0
+    assert recovered.fresh_pc_retries == 1 and totals["fresh_pc_retries"] == 1
+    assert totals_clean["fresh_pc_retries"] == 0
+    assert recovered.cutbacks == 0 and recovered.increments == 1 and not recovered.failures
+    umax = MPI.COMM_WORLD.allreduce(float(np.max(np.abs(u_clean))), op=MPI.MAX)
+    assert umax > 0.05                      # a real deformation, not the trivial solution
+    err = MPI.COMM_WORLD.allreduce(float(np.max(np.abs(u_recovered - u_clean))), op=MPI.MAX)
+    assert err < 1e-6 * umax, err

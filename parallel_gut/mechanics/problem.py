@@ -61,7 +61,10 @@ from parallel_gut.mesh.tags import END_DISTAL, END_PROXIMAL
 from parallel_gut.timing import Timer
 
 SOLVE_PHASE = "mechanics.solve"
-COUNTERS = ("steps", "increments", "cutbacks", "newton_its", "krylov_its")
+#: what :attr:`Mechanics.totals` counts over all steps (and checkpoints); fresh_pc_retries:
+#: solves repeated with the lagged preconditioner rebuilt fresh (solvers/snes.py), before
+#: any cut-back
+COUNTERS = ("steps", "increments", "cutbacks", "newton_its", "krylov_its", "fresh_pc_retries")
 
 
 @dataclass
@@ -71,6 +74,7 @@ class StepReport:
     cutbacks: int = 0
     newton_its: int = 0             # over all solves of the step (failed ones included)
     krylov_its: int = 0
+    fresh_pc_retries: int = 0       # solves repeated with a fresh preconditioner
     outer_iterations: int = 0       # Uzawa iterations (contact)
     pairing_rounds: int = 0         # Newton solves with a fresh contact pairing
     wall_s: float = 0.0
@@ -191,6 +195,7 @@ class Mechanics:
         """Reach the target activation/pressure in increments (see the module doc), then the
         contact's outer loop. ``increments``: the continuation settings of this solve
         (default ``cfg.increments``)."""
+        retries = self.problem.fresh_pc_retries
         with self.timer.phase(SOLVE_PHASE):
             report, result = StepReport(), LoopResult()
             self._increments(report, result, increments if increments is not None
@@ -207,6 +212,7 @@ class Mechanics:
         report.newton_its, report.krylov_its = result.newton_its, result.krylov_its
         report.pairing_rounds = result.pairing_rounds
         report.outer_iterations = result.outer_iterations
+        report.fresh_pc_retries = self.problem.fresh_pc_retries - retries
         report.wall_s = self.timer.last[SOLVE_PHASE]
         self._count(report)
         return report
@@ -304,8 +310,8 @@ class Mechanics:
         if self.contact is not None:
             self.contact.restore_arrays(arrays)
         self.predictor.restore(arrays, meta.get("predictor", {}))
-        totals = meta["totals"]
-        self.counters.update({k: totals[k] for k in COUNTERS})
+        totals = meta["totals"]     # a counter added later (fresh_pc_retries) is 0 before
+        self.counters.update({k: totals.get(k, 0) for k in COUNTERS})
         self._wall_offset = totals["wall_s"] - self.timer.total(SOLVE_PHASE)
         self._sync()
 
@@ -315,5 +321,4 @@ class Mechanics:
         t["dofs"] = self.dofs()
         t["element"] = self.cfg.element
         t["linear_solver"] = "fieldsplit" if self._fieldsplit is not None else "other"
-        t["fresh_pc_retries"] = self.problem.fresh_pc_retries
         return t

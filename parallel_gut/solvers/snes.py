@@ -181,12 +181,16 @@ class SNESProblem:
     def solve(self) -> SolveResult:
         """Newton from the current state; on failure the state is restored.
 
-        A lagged preconditioner (``snes_lag_preconditioner`` > 1) can go stale within its
-        lag when contact switches on or a stiff spring engages, and the Krylov solve then
-        fails (DIVERGED_LINEAR_SOLVE) though Newton would converge: such a solve is
-        repeated once from the same start with the preconditioner rebuilt at every
-        iteration (``retried_fresh_pc``; the counts add both attempts, the residual norms
-        are the converged attempt's)."""
+        A lagged preconditioner (``snes_lag_preconditioner`` other than 1: rebuilt every
+        n-th Jacobian, or never, -1, or once more, -2) can go stale within its lag when
+        contact switches on or a stiff spring engages, and the Krylov solve then fails
+        (DIVERGED_LINEAR_SOLVE) though Newton would converge. Such a solve is repeated once,
+        before the caller sees a failure (so before any cut-back of its load), from the same
+        start with the preconditioner rebuilt from the current Jacobian at every iteration
+        (``retried_fresh_pc``, counted in ``fresh_pc_retries``; the counts add both
+        attempts, the residual norms are the converged attempt's); the lag is put back for
+        the next solves. With the preconditioner rebuilt at every Jacobian anyway (lag 1) a
+        repeat would fail the same way, and the failure goes to the caller at once."""
         vec = compat.petsc_vec(self.state)
         vec.copy(self.x)
         start = self._start
@@ -194,7 +198,7 @@ class SNESProblem:
         result = self._newton()
         lag_key = self.prefix + "snes_lag_preconditioner"
         lag = PETSc.Options().getInt(lag_key, 1)
-        if result.reason == PETSc.SNES.ConvergedReason.DIVERGED_LINEAR_SOLVE and lag > 1:
+        if result.reason == PETSc.SNES.ConvergedReason.DIVERGED_LINEAR_SOLVE and lag != 1:
             start.copy(self.x)
             self._copy_in(self.x)
             PETSc.Options().setValue(lag_key, 1)
