@@ -40,49 +40,49 @@ HOSTILE = ["nan", "inf", "-inf", "-1", "-1e9", "1e12", "1e300", "922337203685477
            "123456789012345678901234567890", "'abc'", "true", "[]", "''", "{}", "[1, 'x']"]
 
 
-def _keys(node, prefix=""):
+def config_keys(node, prefix=""):
     """Every table and value of a configuration dictionary, as dotted keys."""
     for name, value in node.items():
         key = f"{prefix}{name}"
         yield key
         if isinstance(value, dict):
-            yield from _keys(value, key + ".")
+            yield from config_keys(value, key + ".")
 
 
-KEYS = sorted(_keys(config.to_dict(config.load(SCENE, BASE))))
+KEYS = sorted(config_keys(config.to_dict(config.load(SCENE, BASE))))
 
 
-def _error_lines(stderr: str) -> list[str]:
+def error_lines(stderr: str) -> list[str]:
     return [ln for ln in stderr.splitlines() if ln.startswith("error")]
 
 
-def _strict_json(path: Path):
+def strict_json(path: Path):
     """summary.json parsed with NaN/Infinity refused (a finite summary)."""
     def refuse(constant):
         raise ValueError(f"non-finite {constant} in {path}")
     return json.loads(path.read_text(), parse_constant=refuse)
 
 
-def _numbers(obj):
+def numbers(obj):
     if isinstance(obj, dict):
         for v in obj.values():
-            yield from _numbers(v)
+            yield from numbers(v)
     elif isinstance(obj, list):
         for v in obj:
-            yield from _numbers(v)
+            yield from numbers(v)
     elif isinstance(obj, (int, float)) and not isinstance(obj, bool):
         yield obj
 
 
-def _check_outcome(result, key: str, out: Path) -> None:
+def check_outcome(result, key: str, out: Path) -> None:
     assert "Traceback" not in result.stderr, result.stderr[-3000:]
     if result.returncode == 0:
-        summary = _strict_json(out / "summary.json")
-        assert all(math.isfinite(x) for x in _numbers(summary))
+        summary = strict_json(out / "summary.json")
+        assert all(math.isfinite(x) for x in numbers(summary))
         assert summary["time_window_s"][1] > 0
     else:
         assert result.returncode == 2, (key, result.returncode, result.stderr[-3000:])
-        errors = _error_lines(result.stderr)
+        errors = error_lines(result.stderr)
         assert len(errors) == 1 and errors[0].startswith("error: "), (key, result.stderr)
         assert key in errors[0], (key, errors[0])
         assert not out.exists()
@@ -95,7 +95,7 @@ def _hostile_run(key: str, value: str, ranks: int) -> None:
         args = [SCENE, *sum((["--set", s] for s in BASE), []), "--set", f"{key}={value}",
                 "--out", str(out)]
         result = run_cli(args, tmp, ranks=ranks, timeout=180)
-        _check_outcome(result, key, out)
+        check_outcome(result, key, out)
 
 
 @pytest.mark.slow
@@ -128,7 +128,7 @@ def test_every_hostile_value_on_every_key_is_refused_naming_it_or_valid():
                 if key not in str(err):
                     wrong.append((key, value, str(err)))
                 continue
-            if not all(math.isfinite(x) for x in _numbers(config.to_dict(cfg))):
+            if not all(math.isfinite(x) for x in numbers(config.to_dict(cfg))):
                 wrong.append((key, value, "accepted with a non-finite number"))
     assert not wrong, wrong
 
@@ -188,7 +188,7 @@ def test_the_removed_pairing_tolerance_is_refused_naming_its_replacement(cli, tm
         out = tmp_path / "out"
         result = cli(*args, "--out", str(out), timeout=120)
         assert result.returncode == 2, result.stderr[-2000:]
-        errors = _error_lines(result.stderr)
+        errors = error_lines(result.stderr)
         assert len(errors) == 1, errors
         assert errors[0].startswith("error: contact.pairing_tolerance_cm: removed"), errors
         assert "contact.max_pairing_iterations" in errors[0], errors
@@ -218,7 +218,7 @@ def test_a_mesh_that_cannot_fit_is_refused_before_meshing(cli, tmp_path, scene, 
     out = tmp_path / "out"
     result = cli(scene, *sum((["--set", s] for s in sets), []), "--out", str(out), timeout=120)
     assert result.returncode == 2, result.stderr[-2000:]
-    errors = _error_lines(result.stderr)
+    errors = error_lines(result.stderr)
     assert len(errors) == 1 and all(k in errors[0] for k in keys), errors
     assert "cells" in errors[0] and "GiB" in errors[0]
     assert not out.exists() and not (tmp_path / "out.partial").exists()
@@ -257,7 +257,7 @@ def test_output_under_a_file_is_refused_up_front(cli, tmp_path):
     out = blocker / "run"
     result = cli(SCENE, *sum((["--set", s] for s in BASE), []), "--out", str(out))
     assert result.returncode == 2, result.stderr[-2000:]
-    errors = _error_lines(result.stderr)
+    errors = error_lines(result.stderr)
     assert len(errors) == 1 and str(out) in errors[0], errors
     assert "Traceback" not in result.stderr
     assert blocker.read_text() == "not a directory"
@@ -300,7 +300,7 @@ def test_a_full_disk_during_the_run_keeps_the_earlier_results(tmp_path, ranks):
             "--set", "output.lumen_probes=1000", "--out", str(out)]
     result = _run_with_file_size_limit(args, tmp_path, limit=200_000, ranks=ranks)
     assert result.returncode == 2, result.stderr[-3000:]
-    errors = _error_lines(result.stderr)
+    errors = error_lines(result.stderr)
     assert len(errors) == 1 and "File too large" in errors[0] and str(out) in errors[0], errors
     assert "traces.csv" in errors[0] or "probes.csv" in errors[0]
     assert "Traceback" not in result.stderr
@@ -314,7 +314,7 @@ def test_a_full_disk_up_front_is_refused_before_building(tmp_path):
     args = [SCENE, *sum((["--set", s] for s in BASE), []), "--out", str(out)]
     result = _run_with_file_size_limit(args, tmp_path, limit=4096)
     assert result.returncode == 2, result.stderr[-3000:]
-    errors = _error_lines(result.stderr)
+    errors = error_lines(result.stderr)
     assert len(errors) == 1 and "cannot be written" in errors[0], errors
     assert (out / "summary.json").read_text() == '{"earlier": true}'
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]

@@ -7,7 +7,7 @@ turns that into one error line and exit status 2. (The mesh's size and memory, e
 from these keys before meshing, are the mesh's: :mod:`parallel_gut.mesh.estimate`.)
 """
 from parallel_gut.config.loading import (builtin_scenes, from_dict, load, merge, parse_set,
-                                         preset_notes, to_dict, validate)
+                                         preset_notes, presets, to_dict, validate)
 from parallel_gut.config.schema import (
     DEFAULT_SCENE, PHYSICS, ZONE_KINDS, ActivationConfig, CheckpointConfig, Config,
     ConfigError, ContactConfig, CouplingConfig, EPConfig, GeometryConfig, HertzConfig,
@@ -22,4 +22,4 @@ __all__ = [
     "OutputConfig", "PrescribedActivation", "Probe", "RobinConfig", "SceneInfo",
     "SlabGeometry", "StimulusConfig", "TimeConfig", "TubeGeometry", "WarmupConfig", "Zone",
     "ZoneMaterial", "builtin_scenes", "from_dict", "load", "merge", "parse_set", "preset_notes",
-    "to_dict", "validate"]
+    "presets", "to_dict", "validate"]

@@ -23,12 +23,12 @@ from parallel_gut.config.schema.mechanics import (ActivationConfig, Constriction
 from parallel_gut.config.schema.run import (DEFAULT_SCENE, PHYSICS, CheckpointConfig, Config,
                                             CouplingConfig, OutputConfig, Probe, SceneInfo,
                                             TimeConfig, WarmupConfig)
-from parallel_gut.config.schema.settings import (MAX_ARC_CM, MAX_TIME_S, REMOVED_KEYS,
-                                                 ZONE_KINDS, ConfigError, setting)
+from parallel_gut.config.schema.settings import (MAX_ARC_CM, MAX_TIME_S, MIN_LENGTH_CM,
+                                                 REMOVED_KEYS, ZONE_KINDS, ConfigError, setting)
 
 __all__ = [
-    "DEFAULT_SCENE", "IMPLICIT_TS_TYPES", "MAX_ARC_CM", "MAX_TIME_S", "PHYSICS", "REMOVED_KEYS",
-    "ZONE_KINDS", "ActivationConfig", "CheckpointConfig", "Config", "ConfigError",
+    "DEFAULT_SCENE", "IMPLICIT_TS_TYPES", "MAX_ARC_CM", "MAX_TIME_S", "MIN_LENGTH_CM", "PHYSICS",
+    "REMOVED_KEYS", "ZONE_KINDS", "ActivationConfig", "CheckpointConfig", "Config", "ConfigError",
     "ConstrictionConfig", "ContactConfig", "CouplingConfig", "EPConfig", "GeometryConfig",
     "HertzConfig", "IncrementConfig", "LayerParameters", "MaterialTable", "MechanicsConfig",
     "OutputConfig", "PrescribedActivation", "Probe", "RobinConfig", "SceneInfo", "SlabGeometry",

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from parallel_gut.config.schema.settings import MAX_ARC_CM, ZONE_KINDS, setting
+from parallel_gut.config.schema.settings import MAX_ARC_CM, MIN_LENGTH_CM, ZONE_KINDS, setting
 
 
 @dataclass
@@ -34,26 +34,27 @@ class Zone:
 
 @dataclass
 class TubeGeometry:
-    outer_radius_cm: float = setting(1.0, "outer radius of the wall [cm]", min=0.0, min_open=True,
+    outer_radius_cm: float = setting(1.0, "outer radius of the wall [cm]", min=MIN_LENGTH_CM,
                                      max=100.0)
-    wall_thickness_cm: float = setting(0.3, "wall thickness [cm]", min=0.0, min_open=True,
-                                       max=100.0)
-    limb_length_cm: float = setting(8.0, "length of each straight limb [cm]", min=0.0,
-                                    min_open=True, max=1000.0)
+    wall_thickness_cm: float = setting(0.3, "wall thickness [cm]; the lumen's radius, "
+                                       "outer_radius_cm - this, is a geometry length too",
+                                       min=MIN_LENGTH_CM, max=100.0)
+    limb_length_cm: float = setting(8.0, "length of each straight limb [cm]",
+                                    min=MIN_LENGTH_CM, max=1000.0)
     limb_spacing_cm: float = setting(2.1, "distance between the two limbs' centrelines [cm]",
-                                     min=0.0, min_open=True, max=1000.0)
+                                     min=MIN_LENGTH_CM, max=1000.0)
     bend_radius_cm: float = setting(1.3, "centreline radius of the two quarter bends [cm], "
                                     "<= limb_spacing/2 (a straight piece joins them); with "
-                                    "neck_angle_deg > 0 the radius of the two neck arcs", min=0.0,
-                                    min_open=True, max=1000.0)
+                                    "neck_angle_deg > 0 the radius of the two neck arcs",
+                                    min=MIN_LENGTH_CM, max=1000.0)
     neck_angle_deg: float = setting(30.0, "0: a plain U. > 0: each limb first turns outwards by "
                                     "this angle, then one loop (centred between the limbs) turns "
                                     "by 180 + 2 x this; lets the facing walls be closer than a "
                                     "plain U's bend allows [deg]", min=0.0, max=60.0)
-    mesh_size_cm: float = setting(0.35, "target element size [cm]", min=0.0, min_open=True,
+    mesh_size_cm: float = setting(0.35, "target element size [cm]", min=MIN_LENGTH_CM,
                                   max=100.0)
-    contact_mesh_size_cm: float = setting(0.25, "element size on the facing walls [cm]", min=0.0,
-                                          min_open=True, max=100.0)
+    contact_mesh_size_cm: float = setting(0.25, "element size on the facing walls [cm]",
+                                          min=MIN_LENGTH_CM, max=100.0)
     contact_half_angle_deg: float = setting(60.0, "half-angle of the facing-wall strip that forms "
                                             "the contact surfaces [deg]", min=5.0, max=90.0)
     facing_edge: bool = setting(False, "mesh the line where the two straight limbs face each "
@@ -65,9 +66,9 @@ class TubeGeometry:
 
 @dataclass
 class SlabGeometry:
-    length_cm: float = setting(10.0, "slab length along x (= arc length s) [cm]", min=0.0,
-                               min_open=True, max=1000.0)
-    width_cm: float = setting(0.4, "slab width in y and z [cm]", min=0.0, min_open=True, max=100.0)
+    length_cm: float = setting(10.0, "slab length along x (= arc length s) [cm]",
+                               min=MIN_LENGTH_CM, max=1000.0)
+    width_cm: float = setting(0.4, "slab width in y and z [cm]", min=MIN_LENGTH_CM, max=100.0)
     cells_along: int = setting(100, "cells along the length", min=1, max=10**7)
     cells_across: int = setting(2, "cells across the width (y and z)", min=1, max=10**4)
 

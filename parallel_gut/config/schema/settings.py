@@ -16,6 +16,12 @@ from dataclasses import field
 # size in mesh/estimate.py.
 MAX_TIME_S = 1e6     # simulated times and intervals [s] (11.6 days)
 MAX_ARC_CM = 1e4     # arc lengths and coordinates [cm]
+# The lower bound of every geometry length (radii, thickness, limb lengths and spacing, slab
+# sides, element sizes): 10 um, about the width of one smooth-muscle cell. Below it the
+# continuum model of the wall means nothing, and the meshers fail on round-off instead of
+# refusing (a slab 1e-300 cm long reached dolfinx's "Box seems to have zero width" and an
+# MPI_Abort); a mesh that fine is refused by its size anyway (mesh/estimate.py).
+MIN_LENGTH_CM = 1e-3
 
 ZONE_KINDS = ("healthy", "pre_strangulation", "strangulation", "adhesion")
 

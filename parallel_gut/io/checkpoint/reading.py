@@ -5,14 +5,15 @@ this run's mesh (fingerprint) and scene, and returns a :class:`Restored`; its
 :meth:`Restored.field` looks this rank's dofs up by key (:mod:`.keys`) among the saved
 entries. A restart reads only its own rank file when the rank count and the partition are
 those of the writer; otherwise every rank reads every rank file (memory: the whole
-checkpoint per rank, for the duration of the restore). A component's ``restore()`` asks for
+checkpoint per rank, for the duration of the restore). What a checkpoint must look like
+before anything is read from it -- and the errors for one that does not -- is
+:mod:`.validation`'s. A component's ``restore()`` asks for
 its arrays with :func:`restored` ``(arrays, name, space, ghosts=...)``, which accepts a
 :class:`Restored` and also the dict the component's own ``checkpoint()`` returned (the
 in-memory round trip of the failure guards). :func:`load` reads every array for inspection.
 """
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
@@ -23,6 +24,8 @@ from parallel_gut.io.checkpoint.fields import Field, owned_rows, with_ghosts
 from parallel_gut.io.checkpoint.fingerprints import mesh_fingerprint, partition_fingerprint
 from parallel_gut.io.checkpoint.keys import entry_keys
 from parallel_gut.io.checkpoint.layout import KEY_PREFIX, CheckpointError, adios2
+from parallel_gut.io.checkpoint.validation import (check_rank_data, check_structure, named_meta,
+                                                   read_meta)
 
 
 def restored(arrays, name: str, space=None, ghosts: bool = False) -> np.ndarray:
@@ -43,18 +46,31 @@ def restored(arrays, name: str, space=None, ghosts: bool = False) -> np.ndarray:
 
 def find(folder: str | Path) -> tuple[Path, str | None]:
     """(the complete checkpoint to read for ``folder``, a note when it is ``.previous``).
-    Raises CheckpointError when neither is complete."""
+    Raises CheckpointError when neither is complete, and when the one to read is not a
+    checkpoint this version reads (:func:`.validation.read_meta`: a file, unreadable,
+    another format)."""
     folder = Path(folder)
-    if layout.complete(folder):
+    if read_meta(folder) is not None and layout.complete(folder):
         return folder, None
     previous = layout.previous_folder(folder)
-    if layout.complete(previous):
+    if read_meta(previous) is not None and layout.complete(previous):
         state = "incomplete" if folder.exists() else "missing"
         return previous, (f"checkpoint {folder} is {state} (an interrupted write, or a "
                           f"damaged file); using the one before it, {previous}")
     what = "incomplete" if folder.exists() else "missing"
     raise CheckpointError(f"{folder}: no complete checkpoint there ({what}, and no complete "
-                          f"{previous.name})")
+                          f"{previous.name}){_run_folder_hint(folder)}")
+
+
+def _run_folder_hint(folder: Path) -> str:
+    """What to say when ``folder`` is a run's output folder rather than its checkpoint."""
+    inside = folder / "checkpoint"
+    try:
+        if folder.is_dir() and read_meta(inside) is not None and layout.complete(inside):
+            return f"; {inside} is one: --restart takes a run's checkpoint folder"
+    except CheckpointError:
+        pass
+    return ""
 
 
 def exists(folder: str | Path) -> bool:
@@ -83,7 +99,8 @@ def load(folder: str | Path, comm=None) -> tuple[dict, dict]:
     checkpoint of one rank: that rank's arrays, as earlier versions returned). To restart
     from a checkpoint use :func:`reader`. ``comm`` is not used."""
     path, _ = find(folder)
-    meta = json.loads((path / "meta.json").read_text())
+    meta = read_meta(path)
+    check_structure(path, meta)
     names = list(meta["arrays"]) if meta.get("format", 1) == 1 else list(meta["entries"])
     backend = meta["backend"]
     parts = [_read_rank_file(layout.rank_file(path, r, backend), backend, names)
@@ -98,13 +115,16 @@ def reader(folder: str | Path, comm, mesh, scene: str | None = None) -> "Restore
     if comm.rank == 0:
         try:
             path, note = find(folder)
-            found = (str(path), note, json.loads((path / "meta.json").read_text()))
+            meta = read_meta(path)
+            check_structure(path, meta)
+            found = (str(path), note, meta)
         except CheckpointError as err:
             found = err
     found = comm.bcast(found, root=0)
     if isinstance(found, CheckpointError):
         raise found
-    path, note, meta = Path(found[0]), found[1], found[2]
+    path, note = Path(found[0]), found[1]
+    meta = named_meta(found[2], path)   # a key it lacks: a CheckpointError naming it
     if note and comm.rank == 0:
         print(f"note: {note}", file=sys.stderr, flush=True)
     partition = partition_fingerprint(comm, mesh.geometry.x)
@@ -172,8 +192,9 @@ class Restored:
                                      {e["group"] for e in self.meta.get("entries", {}).values()
                                       if e["group"]}]
             backend = self.meta["backend"]
-            self._data[rank] = _read_rank_file(layout.rank_file(self.folder, rank, backend),
-                                               backend, names)
+            data = _read_rank_file(layout.rank_file(self.folder, rank, backend), backend, names)
+            check_rank_data(self.folder, self.meta, rank, data)
+            self._data[rank] = data
         return self._data[rank]
 
     def preload(self) -> "Restored":
