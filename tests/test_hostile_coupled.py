@@ -18,6 +18,7 @@ Every case ends with exit 0 and a finite summary, or with exit 2 and exactly one
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -167,24 +168,49 @@ def _hostile_run(scene: str, key: str, value: str, ranks: int, tmp: Path) -> Non
     assert not Path(f"{out}.partial").exists()
 
 
+@functools.cache
+def accepted_on_the_window() -> list[tuple[str, str, str]]:
+    """(scene, key, hostile value) that the configuration accepts and that change it: the
+    few that the command line runs rather than refuses (2-3 % of them; a minute to find)."""
+    found = []
+    for scene in SCENES:
+        plain = config.to_dict(config.load(scene, WINDOW))
+        for key in KEYS[scene]:
+            for value in HOSTILE:
+                try:
+                    cfg = config.load(scene, [*WINDOW, f"{key}={value}"])
+                except ConfigError:
+                    continue
+                if config.to_dict(cfg) != plain:
+                    found.append((scene, key, value))
+    return found
+
+
+def _draw(data) -> tuple[str, str, str]:
+    """Half the time a value the configuration accepts (it runs), else any hostile one."""
+    if data.draw(st.booleans(), label="accepted"):
+        return data.draw(st.sampled_from(accepted_on_the_window()), label="scene, key, value")
+    scene, key = data.draw(st.sampled_from(CLI_KEYS), label="scene, key")
+    return scene, key, data.draw(st.sampled_from(HOSTILE), label="value")
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(3600)
 @settings(max_examples=8, deadline=None, database=None,
-          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
-@given(scene_key=st.sampled_from(CLI_KEYS), value=st.sampled_from(HOSTILE))
-def test_hostile_value_on_a_coupled_scene_through_the_command_line(tmp_path_factory, scene_key,
-                                                                    value):
-    _hostile_run(*scene_key, value, ranks=1, tmp=tmp_path_factory.mktemp("run"))
+          suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.data())
+def test_hostile_value_on_a_coupled_scene_through_the_command_line(tmp_path_factory, data):
+    _hostile_run(*_draw(data), ranks=1, tmp=tmp_path_factory.mktemp("run"))
 
 
 @pytest.mark.slow
 @pytest.mark.serial
 @pytest.mark.timeout(3600)
 @settings(max_examples=3, deadline=None, database=None,
-          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
-@given(scene_key=st.sampled_from(CLI_KEYS), value=st.sampled_from(HOSTILE))
-def test_hostile_value_on_a_coupled_scene_on_two_ranks(tmp_path_factory, scene_key, value):
-    _hostile_run(*scene_key, value, ranks=2, tmp=tmp_path_factory.mktemp("run"))
+          suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.data())
+def test_hostile_value_on_a_coupled_scene_on_two_ranks(tmp_path_factory, data):
+    _hostile_run(*_draw(data), ranks=2, tmp=tmp_path_factory.mktemp("run"))
 
 
 @pytest.mark.slow
