@@ -115,7 +115,8 @@ def _refused_naming(sets, key: str, scene: str) -> str | None:
     return None
 
 
-@pytest.mark.parametrize("scene", SCENES)
+@pytest.mark.parametrize("scene", [SCENES[0], *(pytest.param(s, marks=pytest.mark.slow)
+                                                 for s in SCENES[1:])])
 def test_every_hostile_value_on_every_key_of_a_coupled_scene(scene):
     """In process, exhaustively: every key of the scene (its presets' included; of a
     pathology scene, its own keys) x every hostile value is refused with one line naming
