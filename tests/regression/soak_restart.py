@@ -5,9 +5,9 @@ uninterrupted run.
     .venv/bin/python tests/regression/soak_restart.py [--restarts 10]
 
 The scene is the coarse mesentery on the tests' small mesh (0.5 cm, 20 s warm-up stored),
-window 20-30 s, one output and one checkpoint a second, Newton to 1e-9: the uninterrupted
-run once on 1 and once on 2 ranks, then the chain 20 -> 21 (1 rank), 21 -> 22 (2 ranks),
-... Every output row of every piece (the probes' |u|, potentials and pressures, probes.csv)
+window 20-31 s, one output and one checkpoint a second, Newton to 1e-9: the uninterrupted
+run once on 1 and once on 2 ranks, then the chain 20 -> 21 (1 rank), and ten restarts
+21 -> 22 (2 ranks), 22 -> 23 (1 rank), ..., 30 -> 31 (2 ranks). Every output row of every piece (the probes' |u|, potentials and pressures, probes.csv)
 is compared with the uninterrupted runs' row at the same time, relative to the largest
 value. Writes docs/bench/soak-restart.json and .png; exits 1 when a piece differs by more
 than 1e-8.
@@ -70,7 +70,7 @@ def main(argv=None) -> int:
            "SCOTCH_PTHREAD_NUMBER": "1", "OMPI_ALLOW_RUN_AS_ROOT": "1",
            "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1"}
     env.pop("PYTHONPATH", None)
-    end = START + opts.restarts
+    end = START + opts.restarts + 1     # piece 0 and the restarts, 1 s each
     try:
         whole = {}
         for ranks in (1, 2):
@@ -80,7 +80,7 @@ def main(argv=None) -> int:
         for k in range(opts.restarts + 1):
             ranks = 1 + k % 2
             folder = scratch / f"piece{k}"
-            _run(ranks, START + k + 1 if k < opts.restarts else end, folder, env,
+            _run(ranks, START + k + 1, folder, env,
                  restart=previous / "checkpoint" if previous is not None else None)
             rows = _probes(folder)
             pieces.append({"piece": k, "ranks": ranks, "restarted": previous is not None,
