@@ -365,17 +365,20 @@ def _leave(exit_comm, status: int) -> int:
     """Every rank ends here. A rank that failed (status != 0) waits at most EXIT_WAIT_S for
     the others (a non-blocking barrier on a communicator of its own, so that it cannot
     match a collective of the model's); if they do not come -- they are waiting inside a
-    collective for this rank -- it ends them all with MPI_Abort(status): never a hang."""
+    collective for this rank -- it ends them all with MPI_Abort(status): never a hang. The
+    failure stays one ``error`` line: rank 0 printed its own already (:func:`_fail`), so it
+    says it aborts on a ``note`` line; another rank prints its message with it."""
     if exit_comm.size == 1:
         return status
     request = exit_comm.Ibarrier()
     deadline = time.monotonic() + EXIT_WAIT_S
     while not request.Test():
         if status != 0 and time.monotonic() > deadline:
-            what = f"{_FAILURE[-1]}; " if _FAILURE and exit_comm.rank != 0 else ""
-            print(f"error (rank {exit_comm.rank}): {what}the other ranks did not end within "
-                  f"{EXIT_WAIT_S:g} s of this rank's failure; aborting all ranks",
-                  file=sys.stderr, flush=True)
+            printed = bool(_FAILURE) and exit_comm.rank == 0
+            what = f"{_FAILURE[-1]}; " if _FAILURE and not printed else ""
+            print(f"{'note' if printed else 'error'} (rank {exit_comm.rank}): {what}the other "
+                  f"ranks did not end within {EXIT_WAIT_S:g} s of this rank's failure; "
+                  "aborting all ranks", file=sys.stderr, flush=True)
             exit_comm.Abort(status)
         time.sleep(0.01)
     return status

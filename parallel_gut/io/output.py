@@ -10,20 +10,27 @@ a file in the way) raises :class:`OutputError` naming the directory and the caus
 (:func:`check_writable`, also called by the command line before the scene is built), and
 during the run, where the writes of one rank (probes.csv, summary.json on rank 0) or of all
 (the field files) are agreed on by every rank so that all of them raise it together. The
-partial directory is removed; an earlier complete ``DIR`` stays.
+field files are written by collective library calls (HDF5, ADIOS2), each followed by an
+agreement that a rank whose part failed waits for a bounded time only
+(:mod:`parallel_gut.io.agreement`): when the others stay inside the call, it raises alone and
+the command line ends them all. The partial directory is removed -- unless it holds a complete
+checkpoint of the failed run (written at an earlier ``checkpoint.interval_s``), which is kept
+and named in the error, for ``--restart`` -- and an earlier complete ``DIR`` stays.
 """
 from __future__ import annotations
 
 import json
 import math
 import os
+import re
 import shutil
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
 
-from parallel_gut.io import provenance
+from parallel_gut.io import agreement, provenance
 
 
 class OutputError(RuntimeError):
@@ -35,6 +42,10 @@ class OutputError(RuntimeError):
         self.collective = collective
 
 
+#: terminal colour codes, which ADIOS2 puts into its exception texts
+_COLOURS = re.compile(r"\x1b\[[0-9;]*m")
+
+
 def _describe(err: BaseException) -> str:
     """The cause of a failed write, on one line."""
     if isinstance(err, OSError):
@@ -42,7 +53,7 @@ def _describe(err: BaseException) -> str:
         text = f"{err.strerror or err}{where}"
     else:
         text = f"{type(err).__name__}: {err}"
-    return " ".join(text.split())
+    return " ".join(_COLOURS.sub("", text).split())
 
 
 def _agree(comm, error: str | None, what: str, root: int | None = 0) -> None:
@@ -188,7 +199,9 @@ class RunOutput:
         self._writers = []       # field files: (writer, its Functions or None for VTX)
         self._xdmf_files = []    # their XDMF files, made one grid per time by finish()
         self._csv = {}           # probe tables by file name (rank 0)
+        self._broken = False     # a field file's call failed: its library state is unsafe
         check_writable(self.final, comm)
+        self._agreement = agreement.WriteAgreement(comm)
         error = None
         if comm.rank == 0:
             try:
@@ -202,6 +215,29 @@ class RunOutput:
         return f"output directory {self.final}: writing {what} failed"
 
     # fields -----------------------------------------------------------------------------
+    @contextmanager
+    def _collective_write(self, what: str):
+        """The block is one collective library call (a field file's open, write or close);
+        after it, every rank agrees on its outcome (:mod:`parallel_gut.io.agreement`):
+        OutputError on every rank if it failed on any, or on this rank alone if its part
+        failed and the others are still inside the call."""
+        error = None
+        try:
+            yield
+        except (OSError, RuntimeError, ValueError) as err:   # HDF5, ADIOS2 (pybind11), I/O
+            error = _describe(err)
+            if self.comm.size > 1:
+                error = f"rank {self.comm.rank}: {error}"
+        errors = self._agreement.errors(error)
+        self._broken = self._broken or bool(error) or errors is None or any(errors)
+        if errors is None:
+            raise OutputError(f"{self._failed(what)}: {error} (the other ranks were still "
+                              f"inside the write {agreement.WAIT_S:g} s later)",
+                              collective=False)
+        failed = [e for e in errors if e]
+        if failed:
+            raise OutputError(f"{self._failed(what)}: {'; '.join(failed)}")
+
     def open_fields(self, mesh, files: dict, fmt: str = "xdmf") -> None:
         """Time series of Functions: ``files`` {name: Functions}, each an XDMF file (``fmt``
         'xdmf': P1 or DG0 Functions, the mesh written once) or a VTX folder ('vtx': Functions
@@ -210,35 +246,38 @@ class RunOutput:
         from dolfinx.io import XDMFFile
         from parallel_gut import compat
         for name, functions in files.items():
-            error = None
-            try:
-                if fmt == "vtx":
+            if fmt == "vtx":
+                with self._collective_write(name):
                     self._writers.append((compat.vtx_writer(self.comm, self.dir / name,
                                                             functions), None))
-                else:
-                    xdmf = XDMFFile(self.comm, str(self.dir / name), "w")
-                    self._writers.append((xdmf, list(functions)))
-                    self._xdmf_files.append(self.dir / name)
-                    xdmf.write_mesh(mesh)
-            except (OSError, RuntimeError) as err:
-                error = _describe(err)
-            _agree(self.comm, error, self._failed(name), root=None)
+                continue
+            with self._collective_write(name):
+                xdmf = XDMFFile(self.comm, str(self.dir / name), "w")
+                self._writers.append((xdmf, list(functions)))
+                self._xdmf_files.append(self.dir / name)
+            with self._collective_write(name):
+                xdmf.write_mesh(mesh)
 
     def write_fields(self, t: float) -> None:
-        """The fields of :meth:`open_fields` at time ``t`` [s] (no-op without them)."""
-        if not self._writers:
-            return
-        error = None
-        try:
-            for writer, functions in self._writers:
-                if functions is None:
+        """The fields of :meth:`open_fields` at time ``t`` [s] (no-op without them): one
+        agreed collective call per Function (XDMF) or file (VTX)."""
+        what = f"the fields at t = {t:g} s"
+        for writer, functions in self._writers:
+            if functions is None:
+                with self._collective_write(what):
                     writer.write(t)
-                else:
-                    for f in functions:
-                        writer.write_function(f, t)
-        except (OSError, RuntimeError) as err:
-            error = _describe(err)
-        _agree(self.comm, error, self._failed(f"the fields at t = {t:g} s"), root=None)
+                continue
+            for f in functions:
+                with self._collective_write(what):
+                    writer.write_function(f, t)
+
+    def _close_fields(self) -> None:
+        """Close the field files, one agreed collective call each; a file whose close
+        failed stays first in the list."""
+        while self._writers:
+            with self._collective_write("the field files"):
+                self._writers[0][0].close()
+            self._writers.pop(0)
 
     # probes -----------------------------------------------------------------------------
     def open_probes(self, columns: list[str], name: str = "probes.csv") -> None:
@@ -267,13 +306,10 @@ class RunOutput:
         _agree(self.comm, error, self._failed(f"{name} at t = {t:g} s"))
 
     # end --------------------------------------------------------------------------------
-    def _close(self) -> None:
-        writers, self._writers = self._writers, []
-        for writer, _ in writers:
-            writer.close()
-        for fh in self._csv.values():
+    def _close_tables(self) -> None:
+        tables, self._csv = self._csv, {}
+        for fh in tables.values():
             fh.close()
-        self._csv = {}
 
     def path(self, name: str) -> Path:
         """Where to write an extra file of this run (inside the partial directory)."""
@@ -283,20 +319,21 @@ class RunOutput:
         """Write summary.json (with its ``provenance``: :func:`with_provenance`) and move the
         directory into place; collective. The earlier ``DIR`` is moved aside first and
         removed only once the new one is in place."""
-        error = None
-        try:
-            self._close()
-        except (OSError, RuntimeError) as err:
-            error = _describe(err)
-        _agree(self.comm, error, self._failed("the field and probe files"), root=None)
+        self._close_fields()
+        error, what = None, "summary.json"
         if self.comm.rank == 0:
             try:
-                for path in self._xdmf_files:
+                what = "the probe tables"
+                self._close_tables()
+                for path in self._xdmf_files:   # dolfinx ignores a failed save of its XML
+                    what = path.name
                     one_grid_per_time(path)
+                what = "summary.json"
                 write_json(self.dir / "summary.json", with_provenance(summary))
-            except OSError as err:
+            except (OSError, SyntaxError) as err:      # SyntaxError: ElementTree.ParseError
                 error = _describe(err)
-        _agree(self.comm, error, self._failed("summary.json"))
+        what = self.comm.bcast(what, root=0)
+        _agree(self.comm, error, self._failed(what))
         if self.comm.rank == 0:
             old = self.final.with_name(f".{self.final.name}.replaced-{os.getpid()}")
             try:
@@ -310,41 +347,84 @@ class RunOutput:
             shutil.rmtree(old, ignore_errors=True)
         _agree(self.comm, error, f"output directory {self.final}: moving the run into place "
                                  "failed")
+        self._agreement.free()
         return self.final
 
     def __enter__(self) -> "RunOutput":
         return self
 
     def __exit__(self, exc_type, exc, tb) -> bool:
-        if exc_type is not None:
-            self.abort(collective=self.comm.size == 1 or _collective(exc))
-            if issubclass(exc_type, OSError):
-                # a write outside this class (a checkpoint, a plot) on some ranks only
-                raise OutputError(f"{_describe(exc)} (the run's output {self.final} was not "
-                                  "written; an earlier one there is kept)",
-                                  collective=False) from exc
+        if exc_type is None:
+            return False
+        collective = self.comm.size == 1 or _collective(exc)
+        kept = self._kept_checkpoint() if _write_failure(exc) else ""
+        self.abort(collective=collective, keep=bool(kept))
+        if issubclass(exc_type, OSError):
+            # a write outside this class (a checkpoint, a plot) on some ranks only
+            raise OutputError(f"{_describe(exc)} (the run's output {self.final} was not "
+                              f"written; an earlier one there is kept){kept}",
+                              collective=False) from exc
+        if kept:
+            raise OutputError(f"{exc}{kept}", collective=collective) from exc
         return False
 
-    def abort(self, collective: bool = True) -> None:
-        """Remove the partial directory after a failure (not collective). ``collective``:
-        the failure is every rank's, so the field files (whose close is collective) are
-        closed; else they are left open -- a rank that failed alone must not wait in the close for
-        ranks that wait elsewhere for it; the command line then ends them all -- and this
-        rank removes the partial directory itself (rank 0 may not live to do it)."""
-        if not collective and self._writers:
-            # keep them alive: their destructors would close them, collectively
-            _UNCLOSED.extend(writer for writer, _ in self._writers)
-            self._writers = []
+    def _kept_checkpoint(self) -> str:
+        """The note of the error line when the partial directory holds a complete checkpoint
+        of the failed run (:func:`parallel_gut.io.checkpoint.find`: it or its ``.previous``),
+        which is then kept for ``--restart``; '' when it holds none."""
+        from parallel_gut.io import checkpoint
+        folder = self.dir / "checkpoint"
         try:
-            self._close()
-        except Exception:
+            found, _ = checkpoint.find(folder)
+            t = json.loads((found / "meta.json").read_text()).get("t")
+        except (checkpoint.CheckpointError, OSError, ValueError):
+            return ""
+        when = f" (t = {t:g} s)" if isinstance(t, (int, float)) else ""
+        return (f"; the run's last checkpoint{when} is kept in {folder}: continue with "
+                f"--restart {folder}")
+
+    def abort(self, collective: bool = True, keep: bool = False) -> None:
+        """Remove the partial directory after a failure (not collective; ``keep``: leave it,
+        it holds the failed run's last checkpoint). The field files are closed -- each close
+        agreed on as in :meth:`finish` -- only where that is safe: the failure is every
+        rank's (``collective``) and none of their library calls failed. Else they are
+        abandoned (:func:`_abandon`): a rank that failed alone must not wait in the close for
+        ranks that wait elsewhere for it (the command line then ends them all), and after a
+        failed HDF5 write on one rank the close fails there at once and hangs on the others
+        (measured: parallel_gut/io/agreement.py). Without ``collective`` this rank removes
+        the partial directory itself (rank 0 may not live to do it)."""
+        while collective and not self._broken and self._writers:
+            try:
+                self._close_fields()
+            except OutputError:
+                break
+        for writer, _ in self._writers:
+            _abandon(writer)
+        self._writers = []
+        try:
+            self._close_tables()
+        except OSError:
             pass
-        if self.comm.rank == 0 or not collective:
+        if (self.comm.rank == 0 or not collective) and not keep:
             shutil.rmtree(self.dir, ignore_errors=True)
 
 
-#: Field files (XDMF, VTX) of failed runs left open by :meth:`RunOutput.abort` (see there).
-_UNCLOSED: list = []
+def _abandon(writer) -> None:
+    """Keep a field file's writer alive until the process ends, so that it is never closed:
+    its destructor would close it -- collectively, while the other ranks are elsewhere, or,
+    after a failed write, by throwing from a C++ destructor (std::terminate: SIGABRT at the
+    interpreter's exit instead of the run's exit status). One extra reference that nothing
+    releases: not even the interpreter's teardown frees it. The operating system closes its
+    file when the process ends; the file is the failed run's, in its partial directory."""
+    import ctypes
+    ctypes.pythonapi.Py_IncRef(ctypes.py_object(writer))
+
+
+def _write_failure(exc: BaseException) -> bool:
+    """Whether an exception is a failed write: of a file (OSError), of this class's files
+    (OutputError), of a checkpoint (CheckpointError, which ``save`` raises)."""
+    from parallel_gut.io.checkpoint import CheckpointError
+    return isinstance(exc, (OSError, OutputError, CheckpointError))
 
 
 def _collective(exc: BaseException) -> bool:

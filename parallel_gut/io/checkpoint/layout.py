@@ -45,7 +45,13 @@ KEY_PREFIX = "__keys_"
 
 
 class CheckpointError(RuntimeError):
-    """A checkpoint that is missing, incomplete, or written for another mesh or scene."""
+    """A checkpoint that is missing, incomplete, or written for another mesh or scene, or one
+    that could not be written. ``collective``: raised on every rank alike (a failed write
+    is: parallel_gut/io/checkpoint/writer.py)."""
+
+    def __init__(self, message: str, collective: bool = False):
+        super().__init__(message)
+        self.collective = collective
 
 
 def rank_file(folder: Path, rank: int, backend: str) -> Path:

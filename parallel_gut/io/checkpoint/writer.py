@@ -9,18 +9,27 @@ the reader (:func:`~parallel_gut.io.checkpoint.reading.find`) reads ``<folder>``
 back to ``<folder>.previous`` when ``<folder>`` is missing or incomplete. Leftover temporary
 folders of dead writers are removed by the next save.
 
-Fault injection: :data:`fault_hook`, None in a run, is called on rank 0 at each stage of a
-write -- ``"files"`` (rank files written, no meta.json yet), ``"meta"`` (complete, not
-swapped in), ``"moved"`` (the old one moved aside, the new one not in place), ``"swapped"``
-(the new one in place, the old one not yet removed) -- with the stage and the number of
-this save in the process (1, 2, ...). The crash-safety tests set it to SIGKILL the process
-at a stage, or to slow every stage down so that a kill at a random time lands inside a
-write (tests/fault_launcher.py sets it in a run's subprocess).
+A write that fails on some ranks only (a full disk or quota, a permission, an ADIOS2
+error) fails on all: every rank writes its own file with no collective call in between, the
+ranks then agree on the errors (an allgather every rank reaches, whatever its write did), and
+rank 0 swaps the new checkpoint in only when every rank's file is written; else it removes
+the temporary folder and every rank raises the same :class:`CheckpointError`
+(``collective``), naming the failed ranks. The checkpoint before stays where it was.
+
+Fault injection: :data:`fault_hook`, None in a run, is called at each stage of a write --
+on every rank ``"rank-file"`` (before it writes its own file), then on rank 0 ``"files"``
+(rank files written, no meta.json yet), ``"meta"`` (complete, not swapped in), ``"moved"``
+(the old one moved aside, the new one not in place), ``"swapped"`` (the new one in place,
+the old one not yet removed) -- with the stage and the number of this save in the process
+(1, 2, ...). The crash-safety tests set it to SIGKILL the process at a stage, or to slow
+every stage down so that a kill at a random time lands inside a write, the I/O-fault tests
+to raise an OSError on one rank (tests/fault_launcher.py sets it in a run's subprocess).
 """
 from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import socket
 from pathlib import Path
@@ -35,14 +44,17 @@ from parallel_gut.io.checkpoint.keys import entry_keys
 from parallel_gut.io.checkpoint.layout import (BACKEND, FORMAT, KEY_PREFIX, RESERVED,
                                                CheckpointError, adios2)
 
-#: Called as ``fault_hook(stage, save_number)`` on rank 0 at each stage of a write (module
-#: doc); set by tests only.
+#: Called as ``fault_hook(stage, save_number)`` at each stage of a write (module doc); set
+#: by tests only.
 fault_hook: Callable[[str, int], None] | None = None
 _saves = 0          # saves started by this process (the save_number of fault_hook)
+#: What a failed write of a file raises: OSError (the file system, NumPy), RuntimeError and
+#: ValueError (ADIOS2's bindings turn its C++ exceptions into these).
+WRITE_ERRORS = (OSError, RuntimeError, ValueError)
 
 
 def _stage(name: str) -> None:
-    """A stage of the write that rank 0 has reached (the fault-injection point)."""
+    """A stage of the write that this rank has reached (the fault-injection point)."""
     if fault_hook is not None:
         fault_hook(name, _saves)
 
@@ -141,20 +153,26 @@ def save(folder: str | Path, comm, arrays: dict, meta: dict, mesh=None) -> Path:
     entries = comm.bcast(entries, root=0)   # identical on all ranks; rank 0's is written
     rows = {g: int(data[KEY_PREFIX + g].size) for g in groups.values()}
 
-    tmp = None
+    tmp, error = None, None
     if comm.rank == 0:
-        _remove_stale(folder)
         tmp = folder.with_name(f"{folder.name}.tmp-{socket.gethostname()}-{os.getpid()}")
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
-    tmp = Path(comm.bcast(str(tmp), root=0))
-    error, size = None, 0
+        try:
+            _remove_stale(folder)
+            shutil.rmtree(tmp, ignore_errors=True)
+            tmp.mkdir(parents=True)
+        except OSError as err:
+            error = f"rank 0: {_describe(err)}"
+    tmp, error = comm.bcast((tmp, error), root=0)
+    if error:
+        _fail(comm, folder, [error], tmp)
+    size = 0
     try:
+        _stage("rank-file")
         target = layout.rank_file(tmp, comm.rank, BACKEND)
         _write_rank_file(target, data)
         size = layout.size(target)
-    except OSError as err:
-        error = f"rank {comm.rank}: {err}"
+    except WRITE_ERRORS as err:
+        error = f"rank {comm.rank}: {_describe(err)}"
     errors = [e for e in comm.allgather(error) if e]
     all_rows = comm.gather(rows, root=0)
     sizes = comm.gather(size, root=0)
@@ -172,14 +190,27 @@ def save(folder: str | Path, comm, arrays: dict, meta: dict, mesh=None) -> Path:
             _stage("meta")
             _swap_in(tmp, folder)
         except OSError as err:
-            errors = [f"rank 0: {err}"]
+            errors = [f"rank 0: {_describe(err)}"]
     errors = comm.bcast(errors, root=0)
     if errors:
-        if comm.rank == 0:
-            shutil.rmtree(tmp, ignore_errors=True)
-        raise CheckpointError(f"{folder}: checkpoint not written ({'; '.join(errors)}); the "
-                              "previous one, if any, is kept")
+        _fail(comm, folder, errors, tmp)
     return folder
+
+
+def _describe(err: BaseException) -> str:
+    """A failed write's cause on one line (an OSError's text names its file), without the
+    terminal colour codes ADIOS2 puts into its exception texts."""
+    text = str(err) if isinstance(err, OSError) else f"{type(err).__name__}: {err}"
+    return " ".join(re.sub(r"\x1b\[[0-9;]*m", "", text).split())
+
+
+def _fail(comm, folder: Path, errors: list[str], tmp: Path | None) -> None:
+    """Raise the failed write's CheckpointError on every rank (collective: every rank calls
+    it with the same ``errors``), after rank 0 has removed the temporary folder ``tmp``."""
+    if comm.rank == 0 and tmp is not None:
+        shutil.rmtree(tmp, ignore_errors=True)
+    raise CheckpointError(f"{folder}: checkpoint not written ({'; '.join(errors)}); the "
+                          "previous one, if any, is kept", collective=True)
 
 
 def _cols(values) -> int:
@@ -203,7 +234,9 @@ def _swap_in(tmp: Path, folder: Path) -> None:
     _stage("moved")
     try:
         os.rename(tmp, folder)
-    except OSError:                       # a concurrent writer put its own there first
+    except OSError:
+        if not layout.complete(folder):   # not a concurrent writer's, in place first
+            raise                         # (the caller removes tmp; .previous stays)
         shutil.rmtree(tmp, ignore_errors=True)
         return
     _fsync(folder.parent)
