@@ -8,6 +8,11 @@ cheap ``ep-cable`` scene (checkpoints every 0.2 s, outputs every 0.1 s):
   (dolfinx 0.9 only: run in the Debian 13 root): the failing rank's call raises at its
   start, so the other rank enters the collective write alone -- which hung such a run for
   good before parallel_gut/io/agreement.py;
+* a full disk inside the library's write (``--file-size-limit``: RLIMIT_FSIZE on one rank,
+  "File too large"): on dolfinx 0.5.2 / HDF5 1.10 the other rank returns from that call
+  (the ranks then agree at once), on dolfinx 0.9 / HDF5 1.14 it stays inside it (the failed
+  rank gives up after 30 s); before this, the run ended in SIGABRT (a C++ destructor's
+  failed close at the interpreter's exit) with no error line;
 * a checkpoint write (``--fail-checkpoint``): rank 1's own file (a full disk), rank 0's
   swap after the old checkpoint was moved aside; and the first checkpoint of a run continued
   in place (``--restart DIR/checkpoint --out DIR``).
@@ -110,22 +115,24 @@ def _earlier_run(out: Path) -> dict:
 # --------------------------------------------------------------------------------------------
 # A field write fails on rank 1
 @pytest.mark.timeout(900)
-@pytest.mark.parametrize("fmt", ["xdmf", pytest.param("vtx", marks=pytest.mark.skipif(
-    not compat.has_vtx(), reason="VTX (ADIOS2) needs dolfinx 0.9: the Debian 13 root"))])
-def test_a_field_write_failing_on_one_rank_ends_every_rank(tmp_path, whole, fmt):
-    """Rank 1's write of the fields at t = 0.5 s raises at its start; rank 0 is then inside
-    the collective write alone. Every rank ends with exit 2 and one error line; the run's
-    checkpoint of t = 0.4 s is kept in DIR.partial (named in the error) and continues to
-    the uninterrupted result; the earlier DIR is untouched."""
+@pytest.mark.parametrize("fmt,rank", [("xdmf", 1), ("xdmf", 0), pytest.param(
+    "vtx", 1, marks=pytest.mark.skipif(not compat.has_vtx(), reason="VTX (ADIOS2) needs "
+                                       "dolfinx 0.9: the Debian 13 root"))])
+def test_a_field_write_failing_on_one_rank_ends_every_rank(tmp_path, whole, fmt, rank):
+    """One rank's write of the fields at t = 0.5 s raises at its start; the other rank is
+    then inside the collective write alone, for good. Every rank ends (the failed one gives
+    up waiting after 30 s and the command line aborts the other) with exit 2 and one error
+    line; the run's checkpoint of t = 0.4 s is kept in DIR.partial (named in the error) and
+    continues to the uninterrupted result; the earlier DIR is untouched."""
     out = tmp_path / "run"
     earlier = _earlier_run(out)
     failed = _run([*_cable(fmt=fmt), "--out", str(out)], tmp_path,
-                  fault=["--fail-fields", "0.5@1"])
+                  fault=["--fail-fields", f"0.5@{rank}"])
     assert failed.returncode == 2, failed.stderr[-3000:]
     errors = _errors(failed.stderr)
     assert len(errors) == 1, failed.stderr[-3000:]
-    assert ("writing the fields at t = 0.5 s failed: rank 1: RuntimeError: injected field "
-            "write failure on rank 1") in errors[0], errors
+    assert (f"writing the fields at t = 0.5 s failed: rank {rank}: RuntimeError: injected "
+            f"field write failure on rank {rank}") in errors[0], errors
     kept = Path(f"{out}.partial") / "checkpoint"
     assert f"(t = 0.4 s) is kept in {kept}: continue with --restart {kept}" in errors[0]
     assert "Traceback" not in failed.stderr
