@@ -208,7 +208,7 @@ def test_every_preset_states_its_error_and_cost_and_the_note_stays_out_of_the_co
     error), and the scenes built on mesentery inherit the notes."""
     from parallel_gut import cli
     notes = config.preset_notes("mesentery")
-    assert set(notes) == {"coarse", "medium", "medium-contact", "full"} and all("%" in n or "h" in n
+    assert set(notes) == {"coarse", "medium", "medium-contact", "full", "paper"} and all("%" in n or "h" in n
                                                              for n in notes.values())
     assert config.preset_notes("adhesion") == notes
     for preset in notes:
