@@ -244,8 +244,8 @@ def test_contact_with_partner_tangent_keeps_newton_quadratic():
     solves = []
     plain_solve = mech.problem.solve
 
-    def logged():
-        result = plain_solve()
+    def logged(stop_below=None):
+        result = plain_solve(stop_below)
         solves.append(np.array(result.residual_norms))
         return result
     mech.problem.solve = logged
