@@ -383,11 +383,11 @@ def _figure(runs: list[dict]):
     for i, (sweep, label) in enumerate(extra):
         y = len(rows) + i
         for j, r in enumerate(r for r in runs if r["sweep"] == sweep):
-            x = 2.0 ** j
+            x = 5.0 ** j
             ax.scatter(x, y, s=90, color=COLOURS.get(r["outcome"], "tab:red"), edgecolor="k",
                        marker="s", zorder=3)
-            ax.annotate(label(r), (x, y), textcoords="offset points", xytext=(0, 8),
-                        ha="center", fontsize=7)
+            ax.annotate(label(r), (x, y), textcoords="offset points",
+                        xytext=(0, 8 if j % 2 == 0 else -15), ha="center", fontsize=7)
     labels = ["penalty_scale", "ep.dt_s (mech. every 1 s)", "mechanics_every",
               "beta_l", "beta_c", "beta_l = beta_c", "max_shortening (beta 2.4)",
               "mesh_size_cm", "newton_rtol"] + \
@@ -400,7 +400,7 @@ def _figure(runs: list[dict]):
                   f"{d['dt_s']:g} s, every {d['mechanics_every']}, beta {d['beta_l']:g}, "
                   f"max_shortening {d['max_shortening']:g}, h {d['mesh_size_cm']:g} cm, "
                   f"Newton rtol {d['newton_rtol']:g}, {d['element']}, "
-                  f"{d['linear_solver']}); square rows: one variant each")
+                  f"{d['linear_solver']});\nsquare rows: one variant each, spaced along x")
     ax.set_ylim(-0.7, len(labels) - 0.3)
     for outcome, colour in COLOURS.items():
         if any(r["outcome"] == outcome for r in runs):
