@@ -51,20 +51,47 @@ def coupling_matrix(rows, cols, weights, sizes, row_start: int, comm) -> PETSc.M
     return P
 
 
+def _outside_pattern(A: PETSc.Mat, indptr, indices, nonzero) -> bool:
+    """Whether C's nonzero entries (local CSR ``indptr``/``indices``, mask ``nonzero``) fall
+    outside A's current pattern on this rank."""
+    rows = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))[nonzero]
+    if not len(rows):
+        return False
+    a_indptr, a_indices, _ = A.getValuesCSR()
+    a_rows = np.repeat(np.arange(len(a_indptr) - 1), np.diff(a_indptr))
+    width = np.int64(A.getSize()[1])
+    wanted = np.isin(a_rows, np.unique(rows))
+    existing = a_rows[wanted].astype(np.int64) * width + a_indices[wanted]
+    needed = rows.astype(np.int64) * width + indices[nonzero]
+    return not np.all(np.isin(needed, existing))
+
+
 def add_into(A: PETSc.Mat, C: PETSc.Mat) -> None:
-    """A += C, C's entries possibly outside A's pattern; calls A.assemble().
+    """A += C, C's entries possibly outside A's pattern; calls A.assemble(); collective.
 
     Only C's nonzero entries are inserted (M_g has the whole surface's pattern but is zero
-    where no point is active); new locations are allowed. Each row that overflows A's
-    storage costs a reallocation, once: zeroEntries keeps the grown pattern. Not an AXPY with
-    DIFFERENT_NONZERO_PATTERN: it replaces the matrix internals, which in parallel loses
-    dolfinx's off-process assembly setup and on PETSc 3.22 leaves the preconditioner on its
-    old factorisation (silently wrong LU solves)."""
-    A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
+    where no point is active). Where some fall outside A's pattern (a new pairing), A's
+    pattern is first merged with C's in one pass (MatAXPY with DIFFERENT_NONZERO_PATTERN,
+    which preallocates the union) instead of growing row by row: each row that overflows
+    its preallocation reallocates the whole matrix storage (a P2 Jacobian of 1.2 M nonzeros
+    took 11 s for 4604 such rows, tests/regression/contact_mallocs.py). The AXPY replaces
+    the matrix internals: the local-to-global maps dolfinx assembles through and the
+    options it set are put back; the solver rebuilds its preconditioner when the pattern
+    changed (SNESProblem)."""
     if A.getOwnershipRange() != C.getOwnershipRange():
         raise ValueError("add_into: A and C must own the same rows")
     indptr, indices, values = C.getValuesCSR()
     nonzero = values != 0.0
+    grow = A.getComm().tompi4py().allreduce(_outside_pattern(A, indptr, indices, nonzero),
+                                            op=MPI.LOR)
+    if grow:       # the union preallocated in one pass; the sum formed with it
+        maps = A.getLGMap()
+        A.axpy(1.0, C, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
+        A.setLGMap(*maps)
+        A.setOption(PETSc.Mat.Option.KEEP_NONZERO_PATTERN, True)
+        A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
+        return
+    A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
     running = np.concatenate([[0], np.cumsum(nonzero)]).astype(PETSc.IntType)
     # one call: petsc4py inserts the CSR rows from A's first owned row on, in C
     A.setValuesCSR(running[indptr], indices[nonzero], values[nonzero],

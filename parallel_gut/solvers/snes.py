@@ -157,16 +157,19 @@ class SNESProblem:
         P.axpy(1.0, self._M_in_P, structure=same)
 
     def _rebuild_pc_if_pattern_changed(self, A) -> None:
-        """A hook that added nonzeros changes A's pattern; PCFieldSplit (PETSc 3.22) would
-        then try to reuse its off-diagonal blocks and fail ("Cannot reuse matrix. wrong
-        number of nonzeros"), so a PC configured by ``configure_pc`` is rebuilt."""
+        """A hook that added nonzeros changes A's pattern (the contact tangent merges its
+        pattern by a MatAXPY that replaces A's internals): the PC is rebuilt, since
+        PCFieldSplit (PETSc 3.22) would try to reuse its off-diagonal blocks ("Cannot reuse
+        matrix. wrong number of nonzeros") and a factorisation would stay on the old
+        matrix (silently wrong LU solves)."""
         nnz = A.getInfo()["nz_used"]          # global sum: the same decision on every rank
         changed = self._nnz is not None and nnz != self._nnz
         self._nnz = nnz
-        if changed and self._configure_pc is not None:
+        if changed:
             pc = self.snes.getKSP().getPC()
             pc.reset()
-            self._configure_pc(pc)
+            if self._configure_pc is not None:
+                self._configure_pc(pc)
             pc.setFromOptions()
 
     def residual_norm(self) -> float:
