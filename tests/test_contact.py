@@ -354,3 +354,51 @@ def test_pairing_rounds_after_the_first_stop_at_the_steps_target():
     assert asked[0] is None and all(s == pytest.approx(target) for s in asked[1:])
     assert len(asked) >= 3                           # the pairing moved more than once
     assert res.consistent and state["residual"] <= target
+
+
+def _tridiagonal(comm, n, offsets, value):
+    """An n x n AIJ matrix with ``value`` on the given diagonal offsets, rows split over ranks."""
+    A = PETSc.Mat().createAIJ([n, n], nnz=len(offsets), comm=comm)
+    A.setUp()
+    start, end = A.getOwnershipRange()
+    for i in range(start, end):
+        for k in offsets:
+            if 0 <= i + k < n:
+                A.setValue(i, i + k, value(i, i + k))
+    A.assemble()
+    return A
+
+
+def _dense(A):
+    """The whole matrix on every rank (small test matrices only)."""
+    start, end = A.getOwnershipRange()
+    n = A.getSize()[1]
+    rows = np.zeros((end - start, n))
+    indptr, indices, values = A.getValuesCSR()
+    for i in range(end - start):
+        rows[i, indices[indptr[i]:indptr[i + 1]]] = values[indptr[i]:indptr[i + 1]]
+    return np.vstack(A.getComm().tompi4py().allgather(rows))
+
+
+@pytest.mark.mpi
+def test_add_into_merges_a_new_pattern_once_and_sums_exactly():
+    """A += C where C's entries lie outside A's pattern (a new pairing): the sum is exact,
+    A's cached pattern is refreshed after the merge, so a second C on the merged pattern is
+    added in place (no further nonzeros), and zeros of C never enter the pattern."""
+    from parallel_gut.contact import tangent
+    comm, n = MPI.COMM_WORLD, 12
+    A = _tridiagonal(comm, n, (-1, 0, 1), lambda i, j: 1.0 + i + 0.1 * j)
+    expected = _dense(A)
+    tangent._local_pattern(A)                     # cached before the pattern changes
+    far = _tridiagonal(comm, n, (-3, 3), lambda i, j: 0.5 if i % 2 else 0.0)
+    tangent.add_into(A, far)
+    expected += _dense(far)
+    assert np.array_equal(_dense(A), expected)
+    merged = A.getInfo()["nz_used"]
+    tangent.add_into(A, far)                      # inside the merged pattern now
+    expected += _dense(far)
+    assert np.array_equal(_dense(A), expected)
+    assert A.getInfo()["nz_used"] == merged
+    # the cache holds the merged pattern: every key of far's nonzero entries is in it
+    indptr, indices, values = far.getValuesCSR()
+    assert not tangent._outside_pattern(A, indptr, indices, values != 0.0)

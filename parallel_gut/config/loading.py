@@ -338,8 +338,7 @@ def _validate_geometry(cfg: Config) -> None:
 
 def _validate_pathologies(cfg: Config) -> None:
     """What the imposed pathologies need that the configuration alone shows: the tie's zone
-    and stiffness, the hernia ring's strangulation zone, tube and opening (pathology/
-    checks the ring again on the built domain, where a zone may miss the tube)."""
+    and stiffness, and the hernia ring's needs (``check_hernia_ring``)."""
     tie = cfg.contact.tie_zone
     if tie and "contact" in cfg.scene.physics and cfg.contact.enabled:
         if not any(zone.kind == tie for zone in cfg.geometry.zones):
@@ -350,16 +349,24 @@ def _validate_pathologies(cfg: Config) -> None:
                               f"contact.tie_zone = {tie!r}")
     ring = cfg.mechanics.constriction
     if ring.enabled and "mechanics" in cfg.scene.physics:
-        if not any(zone.kind == "strangulation" for zone in cfg.geometry.zones):
-            raise ConfigError("mechanics.constriction.enabled: the scene has no strangulation "
-                              "zone (geometry.zones) for the hernia ring")
-        if cfg.geometry.kind != "u-tube":
-            raise ConfigError("mechanics.constriction.enabled: the hernia ring needs a tube "
-                              "(geometry.kind = 'u-tube')")
-        r_out = cfg.geometry.tube.outer_radius_cm
-        if ring.half_width_cm >= r_out:
-            raise ConfigError(f"mechanics.constriction.half_width_cm: must be below the outer "
-                              f"radius {r_out} cm ({ring.half_width_cm})")
+        check_hernia_ring(ring, cfg.geometry)
+
+
+def check_hernia_ring(ring, geometry) -> None:
+    """What the hernia ring ``ring`` (ConstrictionConfig) needs of ``geometry``: a
+    strangulation zone to close, a tube, and an opening below the outer radius. Run at
+    validation, before anything is written, and again by the ring when it is built (a
+    configuration made in code may skip validation)."""
+    if not any(zone.kind == "strangulation" for zone in geometry.zones):
+        raise ConfigError("mechanics.constriction.enabled: the scene has no strangulation "
+                          "zone (geometry.zones) for the hernia ring")
+    if geometry.kind != "u-tube":
+        raise ConfigError("mechanics.constriction.enabled: the hernia ring needs a tube "
+                          "(geometry.kind = 'u-tube')")
+    r_out = geometry.tube.outer_radius_cm
+    if ring.half_width_cm >= r_out:
+        raise ConfigError(f"mechanics.constriction.half_width_cm: must be below the outer "
+                          f"radius {r_out} cm ({ring.half_width_cm})")
 
 
 def _validate_scene(cfg: Config) -> None:

@@ -51,19 +51,32 @@ def coupling_matrix(rows, cols, weights, sizes, row_start: int, comm) -> PETSc.M
     return P
 
 
+_PATTERN_ATTR = "parallel_gut.local_pattern"
+
+
+def _local_pattern(A: PETSc.Mat) -> np.ndarray:
+    """A's local nonzero pattern as sorted keys local row * N + global column, cached on A
+    until add_into grows it: copying the whole local CSR costs about as much as a P2
+    insertion, and only add_into changes the pattern (assembly keeps it)."""
+    keys = A.getAttr(_PATTERN_ATTR)
+    if keys is None:
+        a_indptr, a_indices, _ = A.getValuesCSR()
+        a_rows = np.repeat(np.arange(len(a_indptr) - 1, dtype=np.int64), np.diff(a_indptr))
+        keys = np.sort(a_rows * np.int64(A.getSize()[1]) + a_indices)
+        A.setAttr(_PATTERN_ATTR, keys)
+    return keys
+
+
 def _outside_pattern(A: PETSc.Mat, indptr, indices, nonzero) -> bool:
     """Whether C's nonzero entries (local CSR ``indptr``/``indices``, mask ``nonzero``) fall
     outside A's current pattern on this rank."""
-    rows = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))[nonzero]
+    rows = np.repeat(np.arange(len(indptr) - 1, dtype=np.int64), np.diff(indptr))[nonzero]
     if not len(rows):
         return False
-    a_indptr, a_indices, _ = A.getValuesCSR()
-    a_rows = np.repeat(np.arange(len(a_indptr) - 1), np.diff(a_indptr))
-    width = np.int64(A.getSize()[1])
-    wanted = np.isin(a_rows, np.unique(rows))
-    existing = a_rows[wanted].astype(np.int64) * width + a_indices[wanted]
-    needed = rows.astype(np.int64) * width + indices[nonzero]
-    return not np.all(np.isin(needed, existing))
+    keys = _local_pattern(A)
+    needed = rows * np.int64(A.getSize()[1]) + indices[nonzero]
+    at = np.minimum(np.searchsorted(keys, needed), len(keys) - 1)
+    return len(keys) == 0 or not np.all(keys[at] == needed)
 
 
 def add_into(A: PETSc.Mat, C: PETSc.Mat) -> None:
@@ -87,6 +100,7 @@ def add_into(A: PETSc.Mat, C: PETSc.Mat) -> None:
     if grow:       # the union preallocated in one pass; the sum formed with it
         maps = A.getLGMap()
         A.axpy(1.0, C, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
+        A.setAttr(_PATTERN_ATTR, None)
         A.setLGMap(*maps)
         A.setOption(PETSc.Mat.Option.KEEP_NONZERO_PATTERN, True)
         A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)

@@ -54,7 +54,8 @@ from dolfinx import fem
 from dolfinx import mesh as dmesh
 
 from parallel_gut import compat
-from parallel_gut.config.schema import ConfigError, ConstrictionConfig
+from parallel_gut.config.loading import check_hernia_ring
+from parallel_gut.config.schema import ConstrictionConfig
 from parallel_gut.failures import MechanicsDivergence, NumericalFailure
 from parallel_gut.mechanics import boundary_conditions as bc
 from parallel_gut.mesh.centreline import E1
@@ -88,21 +89,6 @@ def pinch_frame(centreline, x: np.ndarray):
     axis = np.cross(where["tangent"], E1)
     axis /= np.linalg.norm(axis, axis=1)[:, None]
     return where["foot"], axis, where["s"]
-
-
-def _check(domain, cfg: ConstrictionConfig) -> list:
-    ranges = strangulation_ranges(domain)
-    if not ranges:
-        raise ConfigError("mechanics.constriction.enabled: the scene has no strangulation "
-                          "zone (geometry.zones) for the hernia ring")
-    if domain.kind != "u-tube":
-        raise ConfigError("mechanics.constriction.enabled: the hernia ring needs a tube "
-                          "(geometry.kind = 'u-tube')")
-    r_out = domain.config.tube.outer_radius_cm
-    if cfg.half_width_cm >= r_out:
-        raise ConfigError(f"mechanics.constriction.half_width_cm: must be below the outer "
-                          f"radius {r_out} cm ({cfg.half_width_cm})")
-    return ranges
 
 
 def with_lumen_halves(domain):
@@ -153,7 +139,8 @@ class HerniaRing:
     closing of the ring."""
 
     def __init__(self, domain, cfg: ConstrictionConfig):
-        ranges = _check(domain, cfg)
+        check_hernia_ring(cfg, domain.config)
+        ranges = strangulation_ranges(domain)
         self.cfg, self.domain = cfg, domain
         mesh = domain.mesh
         V1 = compat.function_space(mesh, "Lagrange", 1, (3,))
