@@ -50,6 +50,8 @@ BENCHMARKS = {
     "contact-resolution": ("coupled_convergence", {"contact_sizes": ()},
                            "coupled-convergence with only the contact facets refined at the "
                            "medium mesh"),
+    "work-precision-coupled": ("work_precision_coupled", {}, "the coupled scene: wall time "
+                               "against error for P1-P1 and P2-P1 walls over mesh sizes"),
     "mechanics-levers": ("mechanics_levers", {}, "mechanics and EP: each cost lever alone "
                          "against the default on the coarse mesentery window"),
 }

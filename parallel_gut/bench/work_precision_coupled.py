@@ -1,0 +1,128 @@
+"""``bench work-precision-coupled``: wall time against error for P1-P1 and P2-P1 walls.
+
+The page a user reads to pick an element and a mesh size. The healthy scene (``mesentery``)
+over the coupled-convergence ladder's window (its first 11 s, the first proximal
+contraction with contact events), at one penalised problem (K0 = E / 0.14665 cm on every
+run, as in the ladder), contact facets at 0.714 h as in the scene. Each element runs over
+mesh sizes, in one bench run so that the wall times compare side by side; the reference is
+the finest P2-P1 run, and where its three finest P2-P1 levels are monotone a Richardson
+estimate says how far the reference itself is from the limit. The figures are those of
+``bench coupled-convergence`` (:func:`~parallel_gut.bench.coupled_convergence.quantities`):
+peak |u|, |u|(t) at the paper's probes, the smallest gap, the peak contact pressure and
+force, the contact force history, the first activation, the wave delay, and the volume
+defect (an absolute figure: 0 for an incompressible wall).
+
+P2-P1 runs at quadrature degree 2 (``mechanics.quadrature_degree``), its best
+configuration: against the default 4 it changes the coupled answers by 0.03 % (peak |u|)
+to 1.4 % (the smallest gap) in the same Newton iterations (docs/accuracy.md), for half
+the Jacobian's kernel work.
+
+Runs are in-process into ``results/work-precision-runs`` (a complete run there is reused:
+an interrupted bench resumes). ``--quick``: two coarse levels over a short window, for the
+test of the machinery.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from parallel_gut import config, simulation
+from parallel_gut.bench.common import prepare, pyplot, save
+from parallel_gut.bench.coupled_convergence import (CONTACT_RATIO, PENALTY_LENGTH_CM, QOIS,
+                                                    SCALARS, WINDOW_S, errors, quantities,
+                                                    richardson)
+
+WORK = Path("results") / "work-precision-runs"
+SCENE = "mesentery"
+#: (element, mesh size [cm]) of every run, cheapest first; the last P2-P1 one is the reference
+POINTS = (("P1-P1", 0.35), ("P1-P1", 0.25), ("P1-P1", 0.2),
+          ("P2-P1", 0.6), ("P2-P1", 0.5), ("P2-P1", 0.35), ("P2-P1", 0.25))
+QUICK_POINTS = (("P1-P1", 0.5), ("P2-P1", 0.6))
+#: element -> its --set options beyond the element itself
+ELEMENT_SETS = {"P1-P1": (), "P2-P1": ("mechanics.quadrature_degree=2",)}
+
+
+def _sets(element: str, h: float, quick: bool) -> list[str]:
+    warmup = 20.0 if quick else config.load(SCENE, []).warmup.duration_s
+    window = 4.0 if quick else WINDOW_S
+    return [f"warmup.duration_s={warmup:g}", f"time.end_time_s={warmup + window:g}",
+            f"geometry.tube.mesh_size_cm={h:g}",
+            f"geometry.tube.contact_mesh_size_cm={round(CONTACT_RATIO * h, 3):g}",
+            f"mechanics.element={element}", *ELEMENT_SETS[element],
+            f"contact.penalty_length_cm={PENALTY_LENGTH_CM:g}", "output.fields=false"]
+
+
+def _run(element: str, h: float, comm, quick: bool) -> Path:
+    folder = WORK / f"{element}-h{h:g}{'-quick' if quick else ''}"
+    if not (folder / "summary.json").exists():
+        simulation.run_scene(config.load(SCENE, _sets(element, h, quick)), folder, comm)
+    return folder
+
+
+def run(out_dir, comm, quick: bool = False) -> dict:
+    out = prepare(out_dir, comm)
+    points = QUICK_POINTS if quick else POINTS
+    q = {}
+    for element, h in points:
+        q[element, h] = v = quantities(_run(element, h, comm, quick))
+        if comm.rank == 0:
+            print(f"bench work-precision-coupled: {element} h = {h:g} cm: peak |u| "
+                  f"{v['peak_displacement']:.4f} cm, volume defect {v['volume_defect']:.4f}, "
+                  f"wall {v['wall_s']:.0f} s", flush=True)
+    reference = [p for p in points if p[0] == "P2-P1"][-1]
+    ref = q[reference]
+    runs = [{"element": element, "mesh_size_cm": h,
+             "contact_mesh_size_cm": round(CONTACT_RATIO * h, 3),
+             "dofs": v["dofs"], "wall_s": v["wall_s"], "peak_rss_MiB": v["peak_rss_MiB"],
+             "newton_its": v["newton_its"], "values": {k: v[k] for k in SCALARS},
+             "errors": errors(v, ref) if (element, h) != reference else None}
+            for (element, h), v in q.items()]
+    rich = {}
+    p2 = [h for element, h in points if element == "P2-P1"][-3:]
+    if len(p2) == 3 and np.isclose(p2[0] / p2[1], p2[1] / p2[2], rtol=0.05):
+        for key in SCALARS:
+            vals = [q["P2-P1", h][key] for h in p2]
+            if all(v is not None for v in vals):
+                rich[key] = richardson(vals, p2[1] / p2[2])
+    data = {"scene": SCENE, "window_s": ref["window_s"], "points": [list(p) for p in points],
+            "reference": {"element": reference[0], "mesh_size_cm": reference[1]},
+            "penalty_length_cm": PENALTY_LENGTH_CM, "qois": list(QOIS), "runs": runs,
+            "richardson_p2": rich,
+            "note": "errors relative to the finest P2-P1 run (the volume defect: its own "
+                    "value, 0 for an incompressible wall); one penalised problem (K0 = E / "
+                    "penalty_length_cm); P2-P1 at quadrature degree 2; wall times of one "
+                    "bench run on this machine (2 cores), the EP warm-up of a new mesh "
+                    "included"}
+    return save(out, "work-precision-coupled", data, comm,
+                _figure(runs) if comm.rank == 0 else None)
+
+
+def _figure(runs):
+    plt = pyplot()
+    fig, axes = plt.subplots(2, 5, figsize=(19, 7.5), sharex=True, layout="constrained")
+    keys = [k for k in QOIS if k != "volume_defect"] + ["volume_defect"]
+    for ax, key in zip(axes.ravel(), keys):
+        for element, marker in (("P1-P1", "o-"), ("P2-P1", "s-")):
+            sel = [r for r in runs if r["element"] == element]
+            if key == "volume_defect":
+                pts = [(r["wall_s"], r["values"][key], r["mesh_size_cm"]) for r in sel]
+            else:
+                pts = [(r["wall_s"], r["errors"][key], r["mesh_size_cm"]) for r in sel
+                       if r["errors"] and r["errors"].get(key) is not None]
+            pts = [(w, max(e, 1e-6), h) for w, e, h in pts if e is not None]
+            if not pts:
+                continue
+            ax.loglog([p[0] for p in pts], [p[1] for p in pts], marker, label=element)
+            for w, e, h in pts:
+                ax.annotate(f"{h:g}", (w, e), fontsize=6, textcoords="offset points",
+                            xytext=(3, 3))
+        ax.axhline(0.01 if key == "volume_defect" else 0.05, color="grey", ls=":", lw=0.8)
+        ax.set_title(key.replace("_", " ") + (" (value)" if key == "volume_defect" else ""),
+                     fontsize=9)
+        ax.set_xlabel("wall time [s]")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("relative error against the finest P2-P1")
+    axes.ravel()[len(keys) - 1].legend(fontsize=7, loc="best")   # both elements have a volume defect
+    axes.ravel()[-1].axis("off")
+    return fig
