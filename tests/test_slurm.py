@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, read_probes, read_summary
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(1500)]
 
@@ -97,16 +97,8 @@ def _job(env, job_id) -> list[dict]:
     return [dict(re.findall(r"(\S+?)=(\S*)", line)) for line in out.splitlines() if line]
 
 
-def _probes(folder) -> np.ndarray:
-    return np.loadtxt(Path(folder, "probes.csv"), delimiter=",", skiprows=1, ndmin=2)
-
-
-def _summary(folder) -> dict:
-    return json.loads(Path(folder, "summary.json").read_text())
-
-
 def _first_activations(folder) -> np.ndarray:
-    return np.array([p["first_activation_s"] for p in _summary(folder)["results"]["probes"]],
+    return np.array([p["first_activation_s"] for p in read_summary(folder)["results"]["probes"]],
                     dtype=float)
 
 
@@ -219,20 +211,20 @@ def test_run_scene_requeues_and_its_continuation_equals_the_uninterrupted_run(st
         f"stretch {k}" for k in range(n + 1)]
     pieces = [out] + [Path(f"{out}.cont{k}") for k in range(1, n + 1)]
     for piece in pieces[:-1]:
-        summary = _summary(piece)
+        summary = read_summary(piece)
         assert summary["interrupted"] is True and summary["signal"] == "SIGUSR1"
         assert summary["ranks"] == 2
-    last = _summary(pieces[-1])
+    last = read_summary(pieces[-1])
     assert last["interrupted"] is False and last["time_reached_s"] == pytest.approx(20)
     assert last["restart"] == str(pieces[-2] / "checkpoint")
     log = _log(studies, "parallel_gut", job_id)
     assert "run-scene: interrupted; requeueing job" in log
 
-    whole = _probes(studies["whole"])
+    whole = read_probes(studies["whole"])
     scale = float(np.max(np.abs(whole[:, 1:])))
     seen, worst = set(), 0.0
     for piece in pieces:
-        rows = _probes(piece)
+        rows = read_probes(piece)
         for row in rows:
             match = np.flatnonzero(np.isclose(whole[:, 0], row[0], rtol=0, atol=1e-9))
             assert len(match) == 1, f"{piece}: output at t = {row[0]} off the grid"
@@ -245,7 +237,7 @@ def test_run_scene_requeues_and_its_continuation_equals_the_uninterrupted_run(st
     activation = float(np.max(np.abs(a - b) / np.abs(a)))
     assert activation <= 1e-9
     print(f"\nrun-scene: {n} requeue(s); stopped at t = "
-          f"{[_summary(p)['time_reached_s'] for p in pieces[:-1]]} s; largest probe difference "
+          f"{[read_summary(p)['time_reached_s'] for p in pieces[:-1]]} s; largest probe difference "
           f"{worst:.2e} of the largest value, first activation times {activation:.2e} relative")
 
 
@@ -259,13 +251,13 @@ def test_strong_scaling_prepares_once_then_runs_and_collects(studies):
     assert [info[r]["TimeLimit"] for r in ("prepare", "n1", "n2", "collect")] == [
         "00:05:00", "00:05:00", "00:05:00", "00:10:00"]
     assert info["n1"]["Dependency"] == info["n2"]["Dependency"] == "(null)"   # met
-    prepared = _summary(strong / "prepare")
+    prepared = read_summary(strong / "prepare")
     assert prepared["warmup"]["reused"] is False and prepared["ranks"] == 2
     meshes = list(studies["meshes"].glob("u-tube-*"))        # where SETUP put the cache
     assert len(meshes) == 1 and (meshes[0] / "mesh.xdmf").is_file()
     end_of_prepare = info["prepare"]["EndTime"]
     for n in (1, 2):
-        summary = _summary(strong / f"n{n}")
+        summary = read_summary(strong / f"n{n}")
         assert summary["ranks"] == n
         assert summary["warmup"] == {"reused": True, "folder": prepared["warmup"]["folder"]}
         assert summary["provenance"]["mesh_key"] == meshes[0].name
@@ -282,8 +274,8 @@ def test_sweep_runs_every_line_and_reports_the_missing_task(studies):
     tasks = {int(r["ArrayTaskId"]): r for r in _job(env, jobs["array"])}
     assert sorted(tasks) == [0, 1, 2]
     assert [tasks[k]["JobState"] for k in range(3)] == ["COMPLETED", "COMPLETED", "FAILED"]
-    prepared = _summary(sweep / "prepare")
-    s0, s1 = _summary(sweep / "task-0"), _summary(sweep / "task-1")
+    prepared = read_summary(sweep / "prepare")
+    s0, s1 = read_summary(sweep / "task-0"), read_summary(sweep / "task-1")
     assert s0["config"]["time"]["output_interval_s"] == 0.5
     assert s1["config"]["time"]["output_interval_s"] == 1
     assert s1["config"]["time"]["end_time_s"] == 4
