@@ -51,19 +51,23 @@ def coupling_matrix(rows, cols, weights, sizes, row_start: int, comm) -> PETSc.M
     return P
 
 
-_PATTERN_ATTR = "parallel_gut.local_pattern"
+#: matrix handle -> its local pattern's sorted keys (:func:`_local_pattern`)
+_PATTERNS: dict[int, np.ndarray] = {}
 
 
 def _local_pattern(A: PETSc.Mat) -> np.ndarray:
-    """A's local nonzero pattern as sorted keys local row * N + global column, cached on A
-    until add_into grows it: copying the whole local CSR costs about as much as a P2
-    insertion, and only add_into changes the pattern (assembly keeps it)."""
-    keys = A.getAttr(_PATTERN_ATTR)
-    if keys is None:
+    """A's local nonzero pattern as sorted keys local row * N + global column, cached until
+    A's count of stored entries changes: copying the whole local CSR costs about as much as
+    a P2 insertion, and assembly keeps the pattern. The cache is kept here by handle, not
+    composed on A: a merge replaces A's header (MatAXPY with DIFFERENT_NONZERO_PATTERN),
+    which loses what was composed on it without freeing it (measured: one pattern copy
+    leaked at every merge)."""
+    used = A.getInfo(PETSc.Mat.InfoType.LOCAL)["nz_used"]
+    keys = _PATTERNS.get(A.handle)
+    if keys is None or len(keys) != used:
         a_indptr, a_indices, _ = A.getValuesCSR()
         a_rows = np.repeat(np.arange(len(a_indptr) - 1, dtype=np.int64), np.diff(a_indptr))
-        keys = np.sort(a_rows * np.int64(A.getSize()[1]) + a_indices)
-        A.setAttr(_PATTERN_ATTR, keys)
+        keys = _PATTERNS[A.handle] = np.sort(a_rows * np.int64(A.getSize()[1]) + a_indices)
     return keys
 
 
@@ -100,7 +104,7 @@ def add_into(A: PETSc.Mat, C: PETSc.Mat) -> None:
     if grow:       # the union preallocated in one pass; the sum formed with it
         maps = A.getLGMap()
         A.axpy(1.0, C, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
-        A.setAttr(_PATTERN_ATTR, None)
+        _PATTERNS.pop(A.handle, None)
         A.setLGMap(*maps)
         A.setOption(PETSc.Mat.Option.KEEP_NONZERO_PATTERN, True)
         A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
