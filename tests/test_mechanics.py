@@ -453,3 +453,24 @@ def test_lumen_pressure_resultant():
     reaction = _u_residual_sum(mech)
     assert abs(reaction[0]) + abs(reaction[2]) < 1e-10 * abs(reaction[1])
     assert reaction[1] == pytest.approx(expected[1], rel=0.04)
+
+
+@pytest.mark.parametrize("energy_degree", [1, 2, 4])
+def test_pressure_mass_is_definite_whatever_the_energy_quadrature(energy_degree):
+    """The Schur preconditioner's -M_p / (2 mu) is negative definite and integrates to
+    -|Omega| / (2 mu) at every quadrature degree of the energy: on one cube of six
+    tetrahedra (8 vertices), one point per cell would give a mass of rank 6."""
+    from dolfinx import mesh as dmesh
+
+    from parallel_gut import compat
+    from parallel_gut.mechanics.forms import pressure_mass
+    cube = dmesh.create_unit_cube(MPI.COMM_SELF, 1, 1, 1)
+    Q = compat.function_space(cube, "Lagrange", 1)
+    dx = ufl.Measure("dx", domain=cube, metadata={"quadrature_degree": energy_degree})
+    form = compat.form(pressure_mass(MU, ufl.TrialFunction(Q), ufl.TestFunction(Q), dx))
+    M = fem.petsc.assemble_matrix(form)
+    M.assemble()
+    dense = M.convert("dense").getDenseArray()
+    eigenvalues = np.linalg.eigvalsh(dense)
+    assert eigenvalues.max() < -1e-3 / MU
+    assert dense.sum() == pytest.approx(-1.0 / (2.0 * MU), rel=1e-12)

@@ -231,8 +231,9 @@ class SelfContact:
         return self.penalty.positions()
 
     def surface_data(self, surface: int) -> dict:
-        """Owned contact points of surface 0 or 1: reference and current positions, gap,
-        pressure, paired flag, partner, normal (local arrays, not gathered)."""
+        """Owned contact points (the surface's owned nodes of V) of surface 0 or 1: reference
+        and current positions, gap, pressure, paired flag, partner, normal (local arrays,
+        one row per node, not gathered)."""
         return self.penalty.surface_data(surface)
 
     def partner_coupling_matrix(self):

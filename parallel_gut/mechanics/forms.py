@@ -107,8 +107,12 @@ def contact_residual(contact, u, v):
 
 def pressure_mass(mu, dp, q, dx):
     """-M_p / (2 mu): with -zeta L, the (p, p) block of the preconditioning matrix, spectrally
-    equivalent to the Schur complement independently of h."""
-    return -1.0 / (2.0 * mu) * dp * q * dx
+    equivalent to the Schur complement independently of h. Integrated at degree 2 or more
+    whatever the energy's quadrature: the P1 mass needs it, and at one point per cell it is
+    rank-deficient per cell (mechanics.quadrature_degree = 1 took 5540 -> 7674 Krylov
+    iterations, docs/mechanics.md)."""
+    degree = max(2, dx.metadata().get("quadrature_degree", 2))
+    return -1.0 / (2.0 * mu) * dp * q * dx(metadata={"quadrature_degree": degree})
 
 
 def _has_cells(indicator, mesh) -> bool:

@@ -263,9 +263,6 @@ class Mechanics:
         self.displacement_out.interpolate(self.displacement)
         self.pressure_out.interpolate(self.pressure)
 
-    def output_functions(self) -> list:
-        return [self.displacement_out, self.pressure_out]
-
     def max_displacement(self) -> float:
         """max |u| over the nodes [cm] (all ranks)."""
         u = self.displacement.x.array.reshape(-1, 3)
