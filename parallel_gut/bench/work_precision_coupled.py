@@ -23,6 +23,7 @@ test of the machinery.
 """
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -60,12 +61,25 @@ def _run(element: str, h: float, comm, quick: bool) -> Path:
     return folder
 
 
+def _window_times(folder: Path) -> dict:
+    """The run's wall time without its EP warm-up [s] (a warm-up is made once per mesh and
+    reused by every later run on it, so only some of the bench's runs would pay for it),
+    and of its mechanics and their Krylov solves."""
+    phases = json.loads((folder / "summary.json").read_text())["phases"]
+    wall = {name: phases.get(name, {}).get("wall_s", 0.0)
+            for name in ("total", "warmup", "mechanics", "KSPSolve")}
+    return {"wall_s": wall["total"] - wall["warmup"], "mechanics_s": wall["mechanics"],
+            "krylov_s": wall["KSPSolve"]}
+
+
 def run(out_dir, comm, quick: bool = False) -> dict:
     out = prepare(out_dir, comm)
     points = QUICK_POINTS if quick else POINTS
     q = {}
     for element, h in points:
-        q[element, h] = v = quantities(_run(element, h, comm, quick))
+        folder = _run(element, h, comm, quick)
+        q[element, h] = v = quantities(folder)
+        v.update(_window_times(folder))
         if comm.rank == 0:
             print(f"bench work-precision-coupled: {element} h = {h:g} cm: peak |u| "
                   f"{v['peak_displacement']:.4f} cm, volume defect {v['volume_defect']:.4f}, "
@@ -74,7 +88,8 @@ def run(out_dir, comm, quick: bool = False) -> dict:
     ref = q[reference]
     runs = [{"element": element, "mesh_size_cm": h,
              "contact_mesh_size_cm": round(CONTACT_RATIO * h, 3),
-             "dofs": v["dofs"], "wall_s": v["wall_s"], "peak_rss_MiB": v["peak_rss_MiB"],
+             "dofs": v["dofs"], "wall_s": v["wall_s"], "mechanics_s": v["mechanics_s"],
+             "krylov_s": v["krylov_s"], "peak_rss_MiB": v["peak_rss_MiB"],
              "newton_its": v["newton_its"], "values": {k: v[k] for k in SCALARS},
              "errors": errors(v, ref) if (element, h) != reference else None}
             for (element, h), v in q.items()]
@@ -92,8 +107,8 @@ def run(out_dir, comm, quick: bool = False) -> dict:
             "note": "errors relative to the finest P2-P1 run (the volume defect: its own "
                     "value, 0 for an incompressible wall); one penalised problem (K0 = E / "
                     "penalty_length_cm); P2-P1 at quadrature degree 2; wall times of one "
-                    "bench run on this machine (2 cores), the EP warm-up of a new mesh "
-                    "included"}
+                    "bench run on this machine (2 cores), without the EP warm-up (made once "
+                    "per mesh and reused)"}
     return save(out, "work-precision-coupled", data, comm,
                 _figure(runs) if comm.rank == 0 else None)
 
@@ -120,7 +135,7 @@ def _figure(runs):
         ax.axhline(0.01 if key == "volume_defect" else 0.05, color="grey", ls=":", lw=0.8)
         ax.set_title(key.replace("_", " ") + (" (value)" if key == "volume_defect" else ""),
                      fontsize=9)
-        ax.set_xlabel("wall time [s]")
+        ax.set_xlabel("wall time of the window [s]")
     for ax in axes[:, 0]:
         ax.set_ylabel("relative error against the finest P2-P1")
     axes.ravel()[len(keys) - 1].legend(fontsize=7, loc="best")   # both elements have a volume defect
