@@ -114,3 +114,33 @@ def test_inflation_is_independent_of_the_partition():
     assert world["dofs"] == alone["dofs"]
     for key in ("inner_ur_rel_error", "mid_wall_ur_rel_error", "l2_rel_error", "volume_defect"):
         assert world[key] == pytest.approx(alone[key], rel=1e-8, abs=1e-12), key
+
+
+@pytest.mark.mpi
+def test_inflation_on_a_given_domain_equals_the_whole_run():
+    """simulate on a domain built beforehand by inflation_domain (what a comparison with
+    another code on the same mesh does) gives the numbers of simulate building its own, and
+    displacement_errors of Rivlin's field interpolated in P2 is at the interpolation level."""
+    from dolfinx import fem
+    from parallel_gut import compat
+    case = inflation.InflationCase(mesh_size_cm=0.35, element="P1-P1")
+    domain = inflation.inflation_domain(case, MPI.COMM_WORLD)
+    given = inflation.simulate(case, MPI.COMM_WORLD, domain=domain)
+    whole = inflation.simulate(case, MPI.COMM_WORLD)
+    assert given["dofs"] == whole["dofs"]
+    for key in ("inner_ur_cm", "mid_wall_ur_cm", "l2_rel_error", "volume_defect"):
+        # the two meshes are the same tube, distributed anew (round-off across ranks)
+        assert given[key] == pytest.approx(whole[key], rel=1e-9), key
+    exact = inflation.rivlin_tube(case.pressure_kPa, A, B, given["exact"]["shear_modulus_kPa"])
+    u = fem.Function(compat.function_space(domain.mesh, "Lagrange", 2, (3,)))
+
+    def rivlin(x):
+        R = np.sqrt(x[1]**2 + x[2]**2)
+        ur = exact.radial_displacement(R)
+        return np.vstack([0.0 * R, ur * x[1] / R, ur * x[2] / R])
+    u.interpolate(rivlin)
+    errors = inflation.displacement_errors(case, domain, u, exact, MPI.COMM_WORLD)
+    assert errors["l2_rel_error"] < 0.01, errors
+    assert abs(errors["mid_wall_ur_rel_error"]) < 0.01, errors
+    # the lumen mean sees the faceted circle (facet midpoints lie inside it): a few percent
+    assert abs(errors["inner_ur_rel_error"]) < 0.05, errors

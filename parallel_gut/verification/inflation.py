@@ -31,6 +31,11 @@ Measured: the radial displacement at the lumen (mean over the lumen surface) and
 mid-wall (mean over points on the mid-radius circle at mid-length), the displacement's
 relative L2 error over the wall, the volume defect ||J - 1||_L2 / |Omega|^(1/2) (the runs'
 ``volume_defect``) and the mean volume change, dofs and wall time of the solve.
+
+Its parts serve a comparison on one mesh with another code (scaling/pulse_inflation.py):
+:func:`inflation_domain` builds the tube, :func:`inflate` solves it, and
+:func:`displacement_errors` measures any displacement field on it against
+:func:`exact_solution`.
 """
 from __future__ import annotations
 
@@ -179,31 +184,41 @@ def _integral(form, comm) -> float:
     return comm.allreduce(fem.assemble_scalar(fem.form(form)), op=MPI.SUM)
 
 
-def simulate(case: InflationCase, comm=MPI.COMM_WORLD) -> dict:
-    """Inflate the straight tube of ``case`` and compare with :func:`rivlin_tube`."""
-    timer = Timer(comm)
-    with timer.phase("geometry"):
-        if case.wall_layers:
-            domain = layered_straight_tube(_geometry(case), comm, case.wall_layers)
-        else:
-            domain = build_domain(_geometry(case), comm)
+def inflation_domain(case: InflationCase, comm=MPI.COMM_WORLD):
+    """The straight tube of ``case`` (gmsh, or structured with ``case.wall_layers``)."""
+    if case.wall_layers:
+        return layered_straight_tube(_geometry(case), comm, case.wall_layers)
+    return build_domain(_geometry(case), comm)
+
+
+def exact_solution(case: InflationCase, zone: config.ZoneMaterial) -> RivlinTube:
+    """Rivlin's tube for ``case`` and the zone's neo-Hookean matrix (G = 2 mu)."""
+    B = case.outer_radius_cm
+    return rivlin_tube(case.pressure_kPa, B - case.wall_thickness_cm, B, 2.0 * zone.mu_kPa)
+
+
+def inflate(case: InflationCase, domain, timer: Timer | None = None):
+    """(mechanics, step report, zone material): the wall's mechanics of ``case`` on
+    ``domain`` (fibres, springs and activation off, plane strain), solved for the lumen
+    pressure."""
     mcfg = _mechanics_config(case)
     zone = _isotropic(mcfg.material.healthy)
-    mesh = domain.mesh
     mech = Mechanics(domain, mcfg, fibres=fibre_fields.uniform((1, 0, 0), (0, 1, 0), 0.0),
-                     material=Material(mesh, None, zone),
+                     material=Material(domain.mesh, None, zone),
                      dirichlet=_plane_strain(domain.facet_tags), timer=timer)
     mech.set_lumen_pressure(case.pressure_kPa)
-    report = mech.solve()
+    return mech, mech.solve(), zone
 
-    B = case.outer_radius_cm
-    A = B - case.wall_thickness_cm
-    exact = rivlin_tube(case.pressure_kPa, A, B, 2.0 * zone.mu_kPa)
+
+def displacement_errors(case: InflationCase, domain, u, exact: RivlinTube, comm) -> dict:
+    """Of a displacement ``u`` [cm] on ``domain``: the relative L2 error against ``exact``,
+    the mean radial displacement over the lumen and at the mid-wall probes."""
+    mesh = domain.mesh
+    A = exact.A
     X = ufl.SpatialCoordinate(mesh)
     R = ufl.sqrt(X[1]**2 + X[2]**2)
     e_R = ufl.as_vector([0.0, X[1] / R, X[2] / R])
     u_exact = (ufl.sqrt(exact.a**2 + R**2 - A**2) - R) * e_R
-    u = mech.displacement
     high = {"quadrature_degree": 6}
     dx = ufl.Measure("dx", domain=mesh, metadata=high)
     ds = ufl.Measure("ds", domain=mesh, subdomain_data=domain.facet_tags, metadata=high)
@@ -211,30 +226,45 @@ def simulate(case: InflationCase, comm=MPI.COMM_WORLD) -> dict:
                        / _integral(ufl.inner(u_exact, u_exact) * dx, comm))
     lumen_area = _integral(1.0 * ds(LUMEN), comm)
     inner_ur = _integral(ufl.dot(u, e_R) * ds(LUMEN), comm) / lumen_area
-    volume = _integral(1.0 * mech.forms.dx, comm)
-    mean_volume_change = _integral((mech.forms.J - 1.0) * mech.forms.dx, comm) / volume
 
-    R_mid = 0.5 * (A + B)
+    R_mid = 0.5 * (A + exact.B)
     phi = 2 * np.pi * (np.arange(case.mid_wall_points) + 0.5) / case.mid_wall_points
     points = np.column_stack([np.full_like(phi, 0.5 * case.length), R_mid * np.cos(phi),
                               R_mid * np.sin(phi)])
     values = PointProbes(mesh, points, [f"p{i}" for i in range(len(points))]).evaluate(u)
     mid_ur = float(np.nanmean(np.einsum("ij,ij->i", values[:, 1:], points[:, 1:]) / R_mid))
-
     inner_exact = float(exact.radial_displacement(A))
     mid_exact = float(exact.radial_displacement(R_mid))
+    return {"inner_ur_cm": inner_ur, "mid_wall_ur_cm": mid_ur,
+            # signed: < 0 means too stiff
+            "inner_ur_rel_error": (inner_ur - inner_exact) / inner_exact,
+            "mid_wall_ur_rel_error": (mid_ur - mid_exact) / mid_exact,
+            "l2_rel_error": float(l2_error)}
+
+
+def simulate(case: InflationCase, comm=MPI.COMM_WORLD, domain=None) -> dict:
+    """Inflate the straight tube of ``case`` (or the given ``domain``, built by
+    :func:`inflation_domain`) and compare with :func:`rivlin_tube`."""
+    timer = Timer(comm)
+    with timer.phase("geometry"):
+        if domain is None:
+            domain = inflation_domain(case, comm)
+    mech, report, zone = inflate(case, domain, timer)
+    exact = exact_solution(case, zone)
+    errors = displacement_errors(case, domain, mech.displacement, exact, comm)
+    mesh = domain.mesh
+    volume = _integral(1.0 * mech.forms.dx, comm)
+    mean_volume_change = _integral((mech.forms.J - 1.0) * mech.forms.dx, comm) / volume
     tdim = mesh.topology.dim
     return {
         "case": dataclasses.asdict(case), "length_cm": case.length,
         "elements_through_wall": (case.wall_layers if case.wall_layers
                                   else case.wall_thickness_cm / case.mesh_size_cm),
-        "exact": {"a_cm": exact.a, "inner_ur_cm": inner_exact, "mid_wall_ur_cm": mid_exact,
+        "exact": {"a_cm": exact.a, "inner_ur_cm": float(exact.radial_displacement(exact.A)),
+                  "mid_wall_ur_cm": float(exact.radial_displacement(
+                      0.5 * (exact.A + exact.B))),
                   "shear_modulus_kPa": exact.shear_modulus},
-        "inner_ur_cm": inner_ur, "mid_wall_ur_cm": mid_ur,
-        # signed: < 0 means too stiff
-        "inner_ur_rel_error": (inner_ur - inner_exact) / inner_exact,
-        "mid_wall_ur_rel_error": (mid_ur - mid_exact) / mid_exact,
-        "l2_rel_error": float(l2_error),
+        **errors,
         "volume_defect": mech.volume_change(),
         "mean_volume_change": float(mean_volume_change),
         "dofs": mech.dofs(), "cells": mesh.topology.index_map(tdim).size_global,
