@@ -187,6 +187,18 @@ def _swings(runs: dict, probes) -> str:
                      f"{swing(runs['mesentery'], p)} kPa healthy" for p in probes)
 
 
+#: the paper's figures' times [s] (its Figs. of the pathologies, t = 668-671 s)
+PAPER_FIGURE_TIMES_S = (668.0, 671.0)
+
+
+def _window_phrase(runs: dict) -> str:
+    """The coupled window of the runs, and whether it covers the paper's figure times."""
+    t0, t1 = runs["mesentery"]["summary"]["time_window_s"]
+    a, b = PAPER_FIGURE_TIMES_S
+    covers = "which covers" if t0 <= a and b <= t1 else "which does not reach"
+    return f"the {t0:g}-{t1:g} s window, {covers} the paper's t = {a:g}-{b:g} s"
+
+
 def _findings(runs: dict) -> list[str]:
     """The paper's findings next to this model's."""
     res = {n: r["summary"]["results"] for n, r in runs.items()}
@@ -260,8 +272,8 @@ def _findings(runs: dict) -> list[str]:
         "the geometry (an Ω-shaped tube of our own "
         "dimensions, docs/model.md), the activation law and its calibration (the paper's is "
         "in an earlier article we could not read), the diffusive layer coupling, and the "
-        "mesh (its errors: docs/accuracy.md) and the 35 s window, which does not reach the "
-        "paper's t = 668-671 s; the paper's manometry figures are compared "
+        f"mesh (its errors: docs/accuracy.md) and {_window_phrase(runs)}; the paper's "
+        "manometry figures are compared "
         "with the spatiotemporal maps of the figures page only by eye. The paper's 'geometric "
         "pressure' at the corners appears here as the pressure concentrations at the bend.",
     ]
