@@ -64,7 +64,8 @@ from petsc4py import PETSc
 from parallel_gut.bench.common import prepare, pyplot, save
 from parallel_gut.mesh import END_DISTAL, END_PROXIMAL, LUMEN
 from parallel_gut.verification.inflation import (InflationCase, displacement_errors,
-                                                 exact_solution, inflate, inflation_domain)
+                                                 exact_solution, inflate, inflation_domain,
+                                                 integral)
 
 SIZES = (0.35, 0.25, 0.175, 0.125)
 REPEATS = 3
@@ -155,16 +156,12 @@ def solve_pulse(case: InflationCase, domain, shear_modulus_kPa: float) -> dict:
 
 # --------------------------------------------------------------------------------------------
 # Answers, measured alike for both codes
-def _integral(form, comm) -> float:
-    return comm.allreduce(fem.assemble_scalar(fem.form(form)), op=MPI.SUM)
-
-
 def volume_defect(u, element: str, comm) -> float:
     """||det(I + grad u) - 1||_L2 / |Omega|^(1/2) on the mechanics' quadrature of ``element``."""
     dx = ufl.Measure("dx", domain=u.function_space.mesh,
                      metadata={"quadrature_degree": QUADRATURE[element]})
     J = ufl.det(ufl.Identity(3) + ufl.grad(u))
-    return float(np.sqrt(_integral((J - 1.0) ** 2 * dx, comm) / _integral(1.0 * dx, comm)))
+    return float(np.sqrt(integral((J - 1.0) ** 2 * dx, comm) / integral(1.0 * dx, comm)))
 
 
 def difference(u, reference, exact, comm) -> float:
@@ -178,8 +175,8 @@ def difference(u, reference, exact, comm) -> float:
     R = ufl.sqrt(X[1]**2 + X[2]**2)
     u_r = ufl.sqrt(exact.a**2 + R**2 - exact.A**2) - R
     diff = same - reference
-    return float(np.sqrt(_integral(ufl.inner(diff, diff) * dx, comm)
-                         / _integral(u_r**2 * dx, comm)))
+    return float(np.sqrt(integral(ufl.inner(diff, diff) * dx, comm)
+                         / integral(u_r**2 * dx, comm)))
 
 
 # --------------------------------------------------------------------------------------------

@@ -180,7 +180,8 @@ def _plane_strain(facet_tags):
     return make
 
 
-def _integral(form, comm) -> float:
+def integral(form, comm) -> float:
+    """The form assembled to a scalar and summed over the ranks."""
     return comm.allreduce(fem.assemble_scalar(fem.form(form)), op=MPI.SUM)
 
 
@@ -222,10 +223,10 @@ def displacement_errors(case: InflationCase, domain, u, exact: RivlinTube, comm)
     high = {"quadrature_degree": 6}
     dx = ufl.Measure("dx", domain=mesh, metadata=high)
     ds = ufl.Measure("ds", domain=mesh, subdomain_data=domain.facet_tags, metadata=high)
-    l2_error = np.sqrt(_integral(ufl.inner(u - u_exact, u - u_exact) * dx, comm)
-                       / _integral(ufl.inner(u_exact, u_exact) * dx, comm))
-    lumen_area = _integral(1.0 * ds(LUMEN), comm)
-    inner_ur = _integral(ufl.dot(u, e_R) * ds(LUMEN), comm) / lumen_area
+    l2_error = np.sqrt(integral(ufl.inner(u - u_exact, u - u_exact) * dx, comm)
+                       / integral(ufl.inner(u_exact, u_exact) * dx, comm))
+    lumen_area = integral(1.0 * ds(LUMEN), comm)
+    inner_ur = integral(ufl.dot(u, e_R) * ds(LUMEN), comm) / lumen_area
 
     R_mid = 0.5 * (A + exact.B)
     phi = 2 * np.pi * (np.arange(case.mid_wall_points) + 0.5) / case.mid_wall_points
@@ -253,8 +254,8 @@ def simulate(case: InflationCase, comm=MPI.COMM_WORLD, domain=None) -> dict:
     exact = exact_solution(case, zone)
     errors = displacement_errors(case, domain, mech.displacement, exact, comm)
     mesh = domain.mesh
-    volume = _integral(1.0 * mech.forms.dx, comm)
-    mean_volume_change = _integral((mech.forms.J - 1.0) * mech.forms.dx, comm) / volume
+    volume = integral(1.0 * mech.forms.dx, comm)
+    mean_volume_change = integral((mech.forms.J - 1.0) * mech.forms.dx, comm) / volume
     tdim = mesh.topology.dim
     return {
         "case": dataclasses.asdict(case), "length_cm": case.length,
