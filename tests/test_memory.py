@@ -4,6 +4,7 @@ with the same pattern, add nothing. The run's summary reports the largest rank's
 memory at the first contact and its growth after it (``memory`` in summary.json)."""
 import gc
 
+import numpy as np
 import pytest
 from dolfinx import fem
 from mpi4py import MPI
@@ -64,3 +65,37 @@ def test_memory_after_first_contact_reads_the_history():
     assert memory["first_contact_s"] == 2.0 and memory["rss_at_first_contact_MiB"] == 300.0
     assert memory["rss_growth_after_first_contact"] == pytest.approx(0.03)
     assert memory_after_first_contact(history[:1]) == {}
+
+
+@pytest.mark.mpi
+def test_the_pattern_envelope_spares_the_merges_of_a_sliding_contact():
+    """Two pressed blocks whose upper top is moved sideways in five steps of 0.04 (about a
+    third of a facet): the pairings move to partner nodes outside the Jacobian's pattern.
+    Without the envelope (pattern_envelope_nodes = 0) the tangent merges a new pattern at
+    more than one step; with the default envelope the pattern is grown once, before the
+    first tangent, and no step merges. The displacements agree to the Newton tolerance:
+    the envelope adds explicit zeros only."""
+    comm = MPI.COMM_WORLD
+    mesh, ct, ft = two_blocks_mesh(comm, 3, (8, 8, 2), (9, 7, 2), gap=GAP, height=1.0)
+    runs = {}
+    for nodes in (0, ContactConfig().pattern_envelope_nodes):
+        shift = fem.Constant(mesh, PETSc.ScalarType(0.0))
+        bcs = [(BOTTOM, 0, 0.0), (BOTTOM, 1, 0.0), (BOTTOM, 2, 0.0), (TOP, 0, shift),
+               (TOP, 1, 0.0), (TOP, 2, -DELTA)]
+        problem = ElasticContactProblem(mesh, ct, ft, {UPPER: (1000.0, 0.3),
+                                                       FOUNDATION: (3000.0, 0.25)},
+                                        bcs, ContactConfig(pattern_envelope_nodes=nodes),
+                                        stiffness_kPa=1000.0, degree=1)
+        merges, states = [], []
+        for step in range(6):
+            shift.value = 0.04 * step
+            assert problem.solve_step()["converged"]
+            merges.append(problem.contact.stats()["merges"])
+            states.append(problem.u.x.array.copy())
+        runs[nodes] = merges, states
+    (plain, plain_u), (enveloped, enveloped_u) = runs.values()
+    assert plain[-1] - plain[0] >= 2, plain             # the slide met new patterns
+    assert enveloped == [enveloped[0]] * 6, enveloped   # and the envelope held them all
+    scale = max(np.abs(u).max() for u in plain_u)
+    for a, b in zip(plain_u, enveloped_u):
+        assert np.abs(a - b).max() < 1e-7 * scale

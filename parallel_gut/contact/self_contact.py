@@ -100,7 +100,7 @@ class SelfContact:
             jacobian_numbering, dtype=np.int64).reshape(sf.n_local, sf.gdim)
         self.search = ParallelSearch(sf, cfg, self.penalty.radius, numbering, self.timer)
         self.tangent = PartnerTangent(sf, self.penalty.gap_stiffness, self.penalty.partner,
-                                      numbering, self.timer)
+                                      numbering, self.timer, cfg.pattern_envelope_nodes)
         self._numbering = numbering
         #: the adhesion's springs between material points (:meth:`tie`), or None
         self.bond: MaterialTie | None = None

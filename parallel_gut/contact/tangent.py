@@ -83,18 +83,66 @@ def _outside_pattern(A: PETSc.Mat, indptr, indices, nonzero) -> bool:
     return len(keys) == 0 or not np.all(keys[at] == needed)
 
 
+def envelope_coupling(surface, numbering, nodes: int, sizes, row_start: int) -> PETSc.Mat:
+    """P's pattern for the pairings the walls can slide into: every owned point of each
+    surface coupled, component by component, to its ``nodes`` nearest nodes of the other
+    surface in the reference configuration (values 0). ``numbering`` (n_local, gdim): the
+    matrix's global index of every local unrolled dof of ``surface.V``; ``sizes``,
+    ``row_start`` as for :func:`coupling_matrix`. Collective (each surface's points and
+    numbering are gathered: the contact strips only)."""
+    from scipy.spatial import cKDTree
+    comm, gdim = surface.comm, surface.gdim
+    rows, cols = [], []
+    for s in (0, 1):
+        mine, other = surface.points[s], surface.points[1 - s]
+        X_other = np.concatenate(comm.allgather(surface.X[other])).reshape(-1, gdim)
+        num_other = np.concatenate(comm.allgather(numbering[other])).reshape(-1, gdim)
+        k = min(nodes, len(X_other))
+        if len(mine) == 0 or k == 0:
+            continue
+        _, near = cKDTree(X_other).query(surface.X[mine], k=k)
+        near = np.asarray(near).reshape(len(mine), k)
+        rows.append(np.repeat(numbering[mine], k, axis=0))    # (n k, gdim)
+        cols.append(num_other[near.ravel()])                  # (n k, gdim)
+    n_rows = sizes[0][0]
+    if rows:
+        local = (np.concatenate(rows) - row_start).ravel()   # component rows
+        col = np.concatenate(cols).ravel()
+    else:
+        local, col = np.zeros(0, np.int64), np.zeros(0, np.int64)
+    keys = np.unique(local * np.int64(sizes[1][1]) + col)    # sorted by row, then column
+    local, col = keys // sizes[1][1], keys % sizes[1][1]
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(local, minlength=n_rows))])
+    E = PETSc.Mat().createAIJ(sizes, csr=(indptr.astype(PETSc.IntType),
+                                          col.astype(PETSc.IntType),
+                                          np.zeros(len(col), dtype=PETSc.ScalarType)),
+                              comm=comm)
+    E.assemble()
+    return E
+
+
+def merge_pattern(A: PETSc.Mat, C: PETSc.Mat) -> None:
+    """A += C with A's pattern grown to the union of both (one MatAXPY with
+    DIFFERENT_NONZERO_PATTERN, which preallocates the union, instead of growing row by row:
+    each row that overflows its preallocation reallocates the whole matrix storage, and a P2
+    Jacobian of 1.2 M nonzeros took 11 s for 4604 such rows, tests/regression/
+    contact_mallocs.py). The AXPY replaces the matrix internals: the local-to-global maps
+    dolfinx assembles through and the options it set are put back. Collective."""
+    maps = A.getLGMap()
+    A.axpy(1.0, C, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
+    _PATTERNS.pop(A.handle, None)
+    A.setLGMap(*maps)
+    A.setOption(PETSc.Mat.Option.KEEP_NONZERO_PATTERN, True)
+    A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
+
+
 def add_into(A: PETSc.Mat, C: PETSc.Mat) -> None:
     """A += C, C's entries possibly outside A's pattern; calls A.assemble(); collective.
 
     Only C's nonzero entries are inserted (M_g has the whole surface's pattern but is zero
     where no point is active). Where some fall outside A's pattern (a new pairing), A's
-    pattern is first merged with C's in one pass (MatAXPY with DIFFERENT_NONZERO_PATTERN,
-    which preallocates the union) instead of growing row by row: each row that overflows
-    its preallocation reallocates the whole matrix storage (a P2 Jacobian of 1.2 M nonzeros
-    took 11 s for 4604 such rows, tests/regression/contact_mallocs.py). The AXPY replaces
-    the matrix internals: the local-to-global maps dolfinx assembles through and the
-    options it set are put back; the solver rebuilds its preconditioner when the pattern
-    changed (SNESProblem)."""
+    pattern is first merged with C's (:func:`merge_pattern`); the solver rebuilds its
+    preconditioner when the pattern changed (SNESProblem)."""
     if A.getOwnershipRange() != C.getOwnershipRange():
         raise ValueError("add_into: A and C must own the same rows")
     indptr, indices, values = C.getValuesCSR()
@@ -102,12 +150,7 @@ def add_into(A: PETSc.Mat, C: PETSc.Mat) -> None:
     grow = A.getComm().tompi4py().allreduce(_outside_pattern(A, indptr, indices, nonzero),
                                             op=MPI.LOR)
     if grow:       # the union preallocated in one pass; the sum formed with it
-        maps = A.getLGMap()
-        A.axpy(1.0, C, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
-        _PATTERNS.pop(A.handle, None)
-        A.setLGMap(*maps)
-        A.setOption(PETSc.Mat.Option.KEEP_NONZERO_PATTERN, True)
-        A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
+        merge_pattern(A, C)
         return
     A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
     running = np.concatenate([[0], np.cumsum(nonzero)]).astype(PETSc.IntType)
@@ -124,9 +167,16 @@ class PartnerTangent:
     ``stiffness(u, v, du)``: M_g as a UFL bilinear form; ``partner``: the Function on V
     holding the partner points y that :meth:`refresh` moves. ``numbering`` (n_local, gdim):
     the global index in the solver's matrix of every local unrolled dof of V. ``counts``:
-    refreshes, tangents."""
+    refreshes, tangents, merges (the pattern merges a new pairing needed).
 
-    def __init__(self, surface, stiffness, partner, numbering, timer):
+    ``envelope_nodes`` > 0: before its first tangent, a Jacobian's pattern gets every
+    contact point's couplings to its ``envelope_nodes`` nearest partner-surface nodes
+    (:func:`envelope_coupling`), so that the pairings met as the walls slide are already in
+    it. Why: each later merge replaces the matrix storage, and the resident memory grew by
+    about one copy of the Jacobian's storage at each (docs/stability.md); explicit zeros
+    cost a few per cent of the Jacobian's nonzeros instead."""
+
+    def __init__(self, surface, stiffness, partner, numbering, timer, envelope_nodes: int = 0):
         self.surface, self.stiffness, self.partner, self.timer = (surface, stiffness, partner,
                                                                    timer)
         self.numbering = numbering
@@ -139,7 +189,9 @@ class PartnerTangent:
         self._products: dict = {}        # M_g P per form: symbolic product once per pairing
         self._masks: dict = {}           # the Dirichlet-row masks
         self.pairing = None
-        self.counts = {"refreshes": 0, "tangents": 0}
+        self.envelope_nodes = envelope_nodes
+        self._enveloped: set = set()     # the handles of the matrices given the envelope
+        self.counts = {"refreshes": 0, "tangents": 0, "merges": 0}
 
     def set_pairing(self, pairing) -> None:
         """A new search: the cached P go."""
@@ -207,6 +259,8 @@ class PartnerTangent:
             M.zeroEntries()
             fem.petsc.assemble_matrix(M, self._forms[key])
             M.assemble()
+            if self.envelope_nodes and A.handle not in self._enveloped:
+                self._add_envelope(A, M)
             P = self._matrix(A.getSizes(), A.getOwnershipRange()[0], True)
             C = self._products.get(key)
             if C is None:      # symbolic and numeric product; later calls numeric only
@@ -221,5 +275,18 @@ class PartnerTangent:
             if bc_global is not None:
                 mask = self._mask(C, np.asarray(bc_global, dtype=PETSc.IntType))
                 C.diagonalScale(mask, mask)
+            nnz = A.getInfo()["nz_used"]
             add_into(A, C)
+            self.counts["merges"] += A.getInfo()["nz_used"] != nnz
         self.counts["tangents"] += 1
+
+    def _add_envelope(self, A: PETSc.Mat, M: PETSc.Mat) -> None:
+        """A's pattern grown by M_g E, E the envelope's couplings (zeros); collective."""
+        E = envelope_coupling(self.surface, self.numbering, self.envelope_nodes,
+                              A.getSizes(), A.getOwnershipRange()[0])
+        C = M.matMult(E)
+        C.zeroEntries()
+        merge_pattern(A, C)
+        for mat in (C, E):
+            mat.destroy()
+        self._enveloped.add(A.handle)

@@ -39,11 +39,13 @@ def mesh_key(cfg: GeometryConfig) -> str:
     from parallel_gut.mesh.gmsh_build import gmsh_module
     gmsh = gmsh_module()            # (imported so that SIGINT stays the run's)
     tube = dataclasses.asdict(cfg.tube)
-    if not tube["facing_edge"]:     # added later: meshes without it keep their keys
-        del tube["facing_edge"]
+    for added_later in ("facing_edge", "wall_layers"):  # meshes without them keep their keys
+        if not tube[added_later]:
+            del tube[added_later]
     payload = {"tube": tube,
-               "zones": [dataclasses.asdict(z) for z in cfg.zones],
-               "gmsh": getattr(gmsh, "__version__", "?"), "format": 2}
+               "zones": [dataclasses.asdict(z) for z in cfg.zones], "format": 2}
+    if not tube.get("wall_layers"):  # a structured tube does not depend on gmsh
+        payload["gmsh"] = getattr(gmsh, "__version__", "?")
     digest = hashlib.sha1(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:12]
     # the kind as prefix: a straight tube and a U-tube of the same parameters differ
     # (U-tube keys are unchanged: existing caches and warm-ups stay valid)

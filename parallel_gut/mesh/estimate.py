@@ -18,7 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from parallel_gut.config.schema import Config, ConfigError
-from parallel_gut.mesh.u_tube import contact_size_field, strip_half_angle_rad, tube_centreline
+from parallel_gut.mesh.layered_u_tube import grid
+from parallel_gut.mesh.u_tube import (contact_size_field, section_breaks, strip_half_angle_rad,
+                                     tube_centreline)
 
 #: Cells per unit of the size integral of :func:`estimate_cells` (U-tube). Calibrated on 22
 #: gmsh meshes (the 10 cached ones in meshes/ and 12 more; mesh sizes 0.1-1 cm, contact
@@ -99,6 +101,9 @@ def estimate_cells(cfg: Config) -> float:
     if cfg.geometry.kind == "slab":
         slab = cfg.geometry.slab
         return refined * 6.0 * slab.cells_along * slab.cells_across**2
+    if cfg.geometry.tube.wall_layers:               # structured: the exact count
+        line = tube_centreline(cfg.geometry)
+        return refined * grid(cfg.geometry, line, section_breaks(cfg.geometry, line)).cells
     return refined * TUBE_CELLS_PER_UNIT * _tube_size_integral(cfg.geometry)
 
 
@@ -111,7 +116,8 @@ def mesh_keys(cfg: Config) -> list[str]:
         return ["geometry.slab.cells_along", "geometry.slab.cells_across",
                 "geometry.refinements"]
     return ["geometry.tube.mesh_size_cm", "geometry.tube.contact_mesh_size_cm",
-            "geometry.tube.limb_length_cm", "geometry.refinements"]
+            "geometry.tube.limb_length_cm", "geometry.refinements"] + \
+        (["geometry.tube.wall_layers"] if cfg.geometry.tube.wall_layers else [])
 
 
 def bytes_per_cell(cfg: Config) -> tuple[float, str]:

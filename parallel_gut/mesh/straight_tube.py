@@ -25,6 +25,7 @@ from parallel_gut.config import GeometryConfig
 from parallel_gut.mesh import centreline as cl
 from parallel_gut.mesh.domain import Domain, GeometryError
 from parallel_gut.mesh.gmsh_build import add_surface_groups, build_on_rank0, generate_tets
+from parallel_gut.mesh.layered_u_tube import KUHN
 from parallel_gut.mesh.tags import END_DISTAL, END_PROXIMAL, FACET_NAMES, LUMEN, OUTER, ZONE_ID
 
 #: the tags a straight tube carries (no contact surfaces)
@@ -91,12 +92,6 @@ def _gmsh_model(r_out: float, r_in: float, length: float, size: float) -> None:
     generate_tets(size)     # the U-tube's meshing options, with a uniform target size
 
 
-# Kuhn's split of the unit brick into six tetrahedra around its diagonal (0,0,0)-(1,1,1): the
-# split of every face is the same from both sides, so neighbouring bricks conform.
-_KUHN = np.array([[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7], [0, 2, 6, 7], [0, 4, 5, 7],
-                  [0, 4, 6, 7]])
-
-
 def layered_straight_tube(cfg: GeometryConfig, comm, wall_layers: int) -> Domain:
     """The straight tube ``cfg.tube`` describes as a structured mesh: ``wall_layers`` elements
     through the wall, the circumferential (at mid-wall) and axial spacing about
@@ -127,7 +122,7 @@ def layered_straight_tube(cfg: GeometryConfig, comm, wall_layers: int) -> Domain
         i, j, k = i.ravel(), j.ravel(), k.ravel()
         corners = np.column_stack([node(i + di, j + dj, k + dk)
                                    for di in (0, 1) for dj in (0, 1) for dk in (0, 1)])
-        cells = corners[:, _KUHN].reshape(-1, 4)
+        cells = corners[:, KUHN].reshape(-1, 4)
     else:
         x = np.zeros((0, 3))
         cells = np.zeros((0, 4), dtype=np.int64)

@@ -81,7 +81,9 @@ def gmsh_u_tube(cfg: GeometryConfig, line: cl.Centreline, comm):
     return mesh, cell_tags, facet_tags
 
 
-def _zone_breaks(cfg: GeometryConfig, line: cl.Centreline) -> np.ndarray:
+def section_breaks(cfg: GeometryConfig, line: cl.Centreline) -> np.ndarray:
+    """The arc lengths where the mesh must have a cross-section: the centreline's segment
+    ends and every zone's ends (so that each cell lies in one zone)."""
     breaks = [*line.segment_breaks()]
     for _, s0, s1 in zone_intervals(cfg.zones, line):
         breaks += [s0, s1]
@@ -120,7 +122,7 @@ def _sweep(cfg, line, r_out, r_in, half_angle):
     inner = ring(r_in, [0.0, 2 * np.pi / 3, 4 * np.pi / 3])
     face = occ.addPlaneSurface([outer, inner])
 
-    breaks = _zone_breaks(cfg, line)
+    breaks = section_breaks(cfg, line)
     volumes, mids = [], []
     for s0, s1 in zip(breaks[:-1], breaks[1:]):
         seg_index = int(np.searchsorted(line.offsets, 0.5 * (s0 + s1), side="right") - 1)

@@ -62,6 +62,11 @@ class TubeGeometry:
                                 "has contact points exactly where the rest gap is smallest; "
                                 "otherwise that gap depends on where the vertices fall, by up to "
                                 "~h_contact^2 / (4 R) (docs/accuracy.md)")
+    wall_layers: int = setting(0, "0: gmsh's unstructured mesh (about one element through the "
+                               "wall at the default sizes); n >= 1: a structured mesh with n "
+                               "element layers through the wall, swept along the centreline "
+                               "(mesh/layered_u_tube.py; the same on every gmsh version, not "
+                               "cached) [-]", min=0, max=64)
 
 
 @dataclass
