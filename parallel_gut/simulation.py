@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from parallel_gut import compat, guards, mesh, pathology
+from parallel_gut import compat, guards, mechano_electric, mesh, pathology
 from parallel_gut.config import Config, to_dict
 from parallel_gut.coupling import StaggeredCoupling
 from parallel_gut.failures import Interrupted, NumericalFailure
@@ -159,7 +159,8 @@ def build(cfg: Config, comm=MPI.COMM_WORLD, timer: Timer | None = None) -> Simul
             mechanics = Mechanics(domain, cfg.mechanics, spaces=spaces, contact=contact,
                                   timer=timer,
                                   extra_terms=[p.residual_terms for p in pathologies])
-        coupling = StaggeredCoupling(cfg, comm, has_ep=ep is not None)
+        coupling = StaggeredCoupling(cfg, comm, has_ep=ep is not None, feedback=mechano_electric
+                                     .configured(cfg, ep, integrator, mechanics, timer))
         recorder = Recorder(cfg, domain, ep, mechanics, contact)
     set_up()
     return Simulation(cfg, comm, timer, domain, coupling, recorder, ep, integrator,

@@ -11,7 +11,8 @@ from parallel_gut.config.loading import (builtin_scenes, from_dict, load, merge,
 from parallel_gut.config.schema import (
     DEFAULT_SCENE, PHYSICS, ZONE_KINDS, ActivationConfig, CheckpointConfig, Config,
     ConfigError, ContactConfig, CouplingConfig, EPConfig, GeometryConfig, HertzConfig,
-    IncrementConfig, LayerParameters, MaterialTable, MechanicsConfig, OutputConfig,
+    IncrementConfig, LayerParameters, MaterialTable, MechanicsConfig, MEFConfig,
+    OutputConfig,
     PrescribedActivation, Probe, RobinConfig, SceneInfo, SlabGeometry, StimulusConfig,
     TimeConfig, TubeGeometry, WarmupConfig, Zone, ZoneMaterial)
 
@@ -19,7 +20,7 @@ __all__ = [
     "DEFAULT_SCENE", "PHYSICS", "ZONE_KINDS", "ActivationConfig", "CheckpointConfig", "Config",
     "ConfigError", "ContactConfig", "CouplingConfig", "EPConfig", "GeometryConfig",
     "HertzConfig", "IncrementConfig", "LayerParameters", "MaterialTable", "MechanicsConfig",
-    "OutputConfig", "PrescribedActivation", "Probe", "RobinConfig", "SceneInfo",
+    "MEFConfig", "OutputConfig", "PrescribedActivation", "Probe", "RobinConfig", "SceneInfo",
     "SlabGeometry", "StimulusConfig", "TimeConfig", "TubeGeometry", "WarmupConfig", "Zone",
     "ZoneMaterial", "builtin_scenes", "from_dict", "load", "merge", "parse_set", "preset_notes",
     "presets", "to_dict", "validate"]

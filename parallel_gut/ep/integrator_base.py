@@ -37,6 +37,14 @@ class IntegratorBase:
         self.activation.update(0.0, ep.owned(self.x)[:, 0])
         st = ep.cfg.stimulus
         self.breakpoints = sorted({st.start_s, st.start_s + st.duration_s}) if st.amplitude else []
+        #: the scheme's linear part, when it keeps one (its operator cached per step size)
+        self.linear: LinearPart | None = None
+
+    def stiffness_changed(self) -> None:
+        """``ep.K`` was re-assembled in place (the deformed wall's conduction): the cached
+        operator shift*M + K is rebuilt at the next step."""
+        if self.linear is not None:
+            self.linear.invalidate()
 
     def _post_step(self, t: float) -> None:
         self.steps += 1
@@ -98,6 +106,10 @@ class LinearPart:
     def __init__(self, ep: Electrophysiology):
         self.M, self.K = ep.M, ep.K
         self.J = ep.M.duplicate(copy=True)
+        self._shift = None
+
+    def invalidate(self) -> None:
+        """K changed: rebuild the operator at the next :meth:`ijacobian`."""
         self._shift = None
 
     def ifunction(self, ts, t, x, xdot, f):

@@ -28,6 +28,7 @@ from petsc4py import PETSc
 from parallel_gut import compat
 from parallel_gut.config import EPConfig
 from parallel_gut.ep.stimulus import region_weights
+from parallel_gut.ep.stretch_activated import StretchActivatedCurrent
 from parallel_gut.mesh.domain import Domain
 from parallel_gut.mesh.tags import ZONE_ID
 from parallel_gut.solvers.objects import destroy
@@ -50,6 +51,8 @@ class Electrophysiology:
         # I_stim is piecewise constant in time; integrators set this flag per interval between
         # its switching times, so that a step ending exactly at a switch sees one value.
         self.stimulus_on: bool | None = None
+        #: the stretch-activated current of ``ep.mef`` (None when off: R and dR/dU as before)
+        self.sac = StretchActivatedCurrent(cfg.mef, self.n_owned) if cfg.mef.enabled else None
         self._matrices()
         self.smc_potential = fem.Function(self.V0, name="smc_potential")
 
@@ -103,8 +106,24 @@ class Electrophysiology:
             self.diffusivity_factor * ufl.inner(ufl.grad(u), ufl.grad(w)) * dx))
         K0.assemble()
         self.M = _kron_components(self.M0, np.ones(4))
-        self.K = _kron_components(K0, np.array([cfg.smc.diffusivity_cm2_s, 0.0,
-                                                 cfg.icc.diffusivity_cm2_s, 0.0]))
+        self.K = _kron_components(K0, self._diffusivities())
+        destroy(K0)
+
+    def _diffusivities(self) -> np.ndarray:
+        cfg = self.cfg
+        return np.array([cfg.smc.diffusivity_cm2_s, 0.0, cfg.icc.diffusivity_cm2_s, 0.0])
+
+    def set_stiffness(self, scalar_stiffness_form) -> None:
+        """Re-assemble K in place from a compiled bilinear form on the scalar P1 space, the
+        scalar stiffness with its zone factor and any tensor (the deformed wall's
+        conduction, :mod:`parallel_gut.mechano_electric`); the layers' diffusivities scale
+        it as in :meth:`_matrices`. K keeps its sparsity pattern and identity (the
+        integrators hold it): the integrator must be told (``stiffness_changed``)."""
+        K0 = fem.petsc.assemble_matrix(scalar_stiffness_form)
+        K0.assemble()
+        K = _kron_components(K0, self._diffusivities())
+        K.copy(self.K, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        destroy(K0, K)
 
     # ----------------------------------------------------------------------------------------
     def owned(self, vec_or_array) -> np.ndarray:
@@ -126,6 +145,8 @@ class Electrophysiology:
             on = st.start_s <= t < st.start_s + st.duration_s
         if st.amplitude and on:
             R[:, 2] += st.amplitude * self.stimulus_weight
+        if self.sac is not None:
+            self.sac.add_to_reaction(R, U)
         if self.source is not None:
             R += self.source(t)
         return R
@@ -145,6 +166,8 @@ class Electrophysiology:
         J[:, 2, 3] = -1.0
         J[:, 3, 2] = self.eps_icc * icc.lam
         J[:, 3, 3] = -self.eps_icc
+        if self.sac is not None:
+            self.sac.add_to_jacobian(J)
         return J
 
     def set_state(self, U: np.ndarray) -> None:

@@ -46,7 +46,9 @@ def jacobian_norm_bound(ep: Electrophysiology, U: np.ndarray) -> float:
         return max(abs(layer.k * (-3 * v * v + 2 * (1 + layer.a) * v - layer.a) + c)
                    for v in points)
 
-    rows = [peak(smc, U[:, 0], ep.c_s) + 1.0 + abs(ep.c_s),
+    # the stretch-activated current's -g_sac <lambda - 1>_+ on the u_s diagonal (ep.mef)
+    sac = ep.sac.max_conductance() if ep.sac is not None else 0.0
+    rows = [peak(smc, U[:, 0], ep.c_s) + 1.0 + abs(ep.c_s) + sac,
             cfg.eps_smc * (abs(smc.lam) + 1.0),
             abs(ep.c_i) + peak(icc, U[:, 2], -ep.c_i) + 1.0,
             float(np.max(ep.eps_icc, initial=0.0)) * (abs(icc.lam) + 1.0)]

@@ -33,7 +33,7 @@ class StrangIntegrator(IntegratorBase):
         options.set_defaults(prefix, {"ts_type": "cn", "ts_adapt_type": "none",
                                       "ksp_type": "cg", "ksp_rtol": 1e-10})
         self.ts = ts = make_ts(ep.domain.comm, prefix, self.dt)
-        linear = LinearPart(ep)
+        self.linear = linear = LinearPart(ep)
         ts.setProblemType(PETSc.TS.ProblemType.LINEAR)
         ts.setIFunction(linear.ifunction, self.x.duplicate())
         ts.setIJacobian(linear.ijacobian, linear.J, linear.J)

@@ -25,9 +25,9 @@ from scipy.integrate import solve_ivp
 from parallel_gut.config import EPConfig
 
 
-def _cable_operators(cfg: EPConfig, length_cm: float, cells: int):
+def _cable_operators(cfg: EPConfig, length_cm: float, cells: int, diffusion_scale: float = 1.0):
     """(centres, stimulus cell fractions, eps_i per cell, diffusion matrix on the
-    interleaved unknowns 4 i + c)."""
+    interleaved unknowns 4 i + c; both layers' D times ``diffusion_scale``)."""
     h = length_cm / cells
     edges = np.linspace(0.0, length_cm, cells + 1)
     centres = 0.5 * (edges[:-1] + edges[1:])
@@ -39,24 +39,30 @@ def _cable_operators(cfg: EPConfig, length_cm: float, cells: int):
                    [-1, 0, 1], format="lil")
     lap[0, 0] = lap[-1, -1] = -1.0        # no flux through the ends
     lap = lap.tocsr() / h**2
-    weights = np.array([cfg.smc.diffusivity_cm2_s, 0.0, cfg.icc.diffusivity_cm2_s, 0.0])
+    weights = diffusion_scale * np.array([cfg.smc.diffusivity_cm2_s, 0.0,
+                                          cfg.icc.diffusivity_cm2_s, 0.0])
     diffusion = sp.kron(lap, sp.diags(weights), format="csr")
     return centres, fraction, eps_icc, diffusion
 
 
 def cable_activation_reference(cfg: EPConfig, length_cm: float, probes_cm, t_end_s: float,
                                cells: int = 2000, rtol: float = 1e-9, atol: float = 1e-11,
-                               initial_state=(0.0, 0.0, 0.0, 0.0)) -> np.ndarray:
+                               initial_state=(0.0, 0.0, 0.0, 0.0), sac=(0.0, 0.0),
+                               diffusion_scale: float = 1.0) -> np.ndarray:
     """First activation time [s] (u_s crossing ``cfg.activation_threshold`` upwards) at each
     probe position s [cm] of a cable of length ``length_cm`` with the EP parameters ``cfg``
     (its zone factors do not apply: a healthy cable), from a uniform ``initial_state``
-    (u_s, v_s, u_i, v_i); NaN where u_s did not cross before ``t_end_s``."""
+    (u_s, v_s, u_i, v_i); NaN where u_s did not cross before ``t_end_s``. ``sac``: (g, E) of a
+    uniform stretch-activated current -g (u_s - E) in du_s/dt (g = g_sac <lambda - 1>_+, see
+    ep/stretch_activated.py); ``diffusion_scale``: D's factor along a uniformly deformed
+    cable in reference coordinates (J / lambda^2 of D_eff = J F^-1 D F^-T)."""
     smc, icc, st = cfg.smc, cfg.icc, cfg.stimulus
     if cfg.coupling == "diffusive":
         c_s, c_i = -smc.gap_junction_1_s, icc.gap_junction_1_s
     else:
         c_s, c_i = smc.gap_junction_1_s, -icc.gap_junction_1_s
-    centres, fraction, eps_icc, diffusion = _cable_operators(cfg, length_cm, cells)
+    centres, fraction, eps_icc, diffusion = _cable_operators(cfg, length_cm, cells,
+                                                             diffusion_scale)
     probes = np.atleast_1d(np.asarray(probes_cm, float))
     # linear interpolation weights of u_s at the probes between neighbouring centres
     right = np.clip(np.searchsorted(centres, probes), 1, cells - 1)
@@ -67,7 +73,8 @@ def cable_activation_reference(cfg: EPConfig, length_cm: float, probes_cm, t_end
         U = y.reshape(-1, 4)
         us, vs, ui, vi = U.T
         R = np.empty_like(U)
-        R[:, 0] = smc.k * us * (us - smc.a) * (1.0 - us) - vs + c_s * (us - ui)
+        R[:, 0] = smc.k * us * (us - smc.a) * (1.0 - us) - vs + c_s * (us - ui) \
+            - sac[0] * (us - sac[1])
         R[:, 1] = cfg.eps_smc * (smc.lam * (us - smc.beta) - vs)
         R[:, 2] = icc.k * ui * (ui - icc.a) * (1.0 - ui) - vi + c_i * (us - ui) + stim
         R[:, 3] = eps_icc * (icc.lam * (ui - icc.beta) - vi)
@@ -78,7 +85,7 @@ def cable_activation_reference(cfg: EPConfig, length_cm: float, probes_cm, t_end
         us, ui = U[:, 0], U[:, 2]
         n = len(U)
         J = np.zeros((n, 4, 4))
-        J[:, 0, 0] = smc.k * (-3 * us**2 + 2 * (1 + smc.a) * us - smc.a) + c_s
+        J[:, 0, 0] = smc.k * (-3 * us**2 + 2 * (1 + smc.a) * us - smc.a) + c_s - sac[0]
         J[:, 0, 1] = -1.0
         J[:, 0, 2] = -c_s
         J[:, 1, 0] = cfg.eps_smc * smc.lam

@@ -14,7 +14,7 @@ grouped by the model that reads them:
 """
 from parallel_gut.config.schema.contact import ContactConfig, HertzConfig
 from parallel_gut.config.schema.ep import (IMPLICIT_TS_TYPES, EPConfig, LayerParameters,
-                                           StimulusConfig)
+                                           MEFConfig, StimulusConfig)
 from parallel_gut.config.schema.geometry import GeometryConfig, SlabGeometry, TubeGeometry, Zone
 from parallel_gut.config.schema.mechanics import (ActivationConfig, ConstrictionConfig,
                                                   IncrementConfig, MaterialTable,
@@ -31,6 +31,6 @@ __all__ = [
     "REMOVED_KEYS", "ZONE_KINDS", "ActivationConfig", "CheckpointConfig", "Config", "ConfigError",
     "ConstrictionConfig", "ContactConfig", "CouplingConfig", "EPConfig", "GeometryConfig",
     "HertzConfig", "IncrementConfig", "LayerParameters", "MaterialTable", "MechanicsConfig",
-    "OutputConfig", "PrescribedActivation", "Probe", "RobinConfig", "SceneInfo", "SlabGeometry",
-    "StimulusConfig", "TimeConfig", "TubeGeometry", "WarmupConfig", "Zone", "ZoneMaterial",
+    "MEFConfig", "OutputConfig", "PrescribedActivation", "Probe", "RobinConfig", "SceneInfo",
+    "SlabGeometry", "StimulusConfig", "TimeConfig", "TubeGeometry", "WarmupConfig", "Zone", "ZoneMaterial",
     "setting"]

@@ -41,6 +41,32 @@ class StimulusConfig:
                                   choices=("integrated", "nodal"))
 
 
+#: fibre families whose stretch opens the stretch-activated channels
+SAC_FIBRES = ("l", "c", "both")
+
+
+@dataclass
+class MEFConfig:
+    """Mechano-electric feedback (not in the paper; off by default): the wall's stretch acts
+    back on the SMC layer (parallel_gut/ep/stretch_activated.py) and, optionally, the EP
+    conducts on the deformed wall (parallel_gut/mechano_electric.py). docs/model.md "MEF"."""
+    enabled: bool = setting(False, "mechano-electric feedback on: after each mechanics solve "
+                            "the nodal fibre stretches and J go to the EP, and the SMC equation "
+                            "gets -I_sac, I_sac = g_sac <lambda - 1>_+ (u_s - e_sac); off: no "
+                            "transfer, no extra assembly")
+    g_sac_1_s: float = setting(1.0, "conductance g_sac of the stretch-activated current, per "
+                               "unit of fibre strain <lambda - 1>_+ [1/s]", min=0.0, max=1e3)
+    e_sac: float = setting(0.6, "reversal potential E_sac of the stretch-activated current, "
+                           "dimensionless like u_s (rest 0, plateau 1): above rest it "
+                           "depolarises a stretched cell [-]", min=-2.0, max=2.0)
+    fibre: str = setting("l", "fibre family whose stretch lambda opens the channels: 'l' "
+                         "(longitudinal), 'c' (circumferential) or 'both' (the sum of the two "
+                         "families' <lambda - 1>_+)", choices=SAC_FIBRES)
+    deformed_conduction: bool = setting(False, "conduct on the deformed wall: D_eff = J F^-1 D "
+                                        "F^-T (reference coordinates), the EP stiffness "
+                                        "re-assembled at every mechanics solve")
+
+
 @dataclass
 class EPConfig:
     smc: LayerParameters = setting(LayerParameters(), "SMC layer (Table A.1)")
@@ -76,3 +102,4 @@ class EPConfig:
                           min_open=True, max=1.0)
     activation_threshold: float = setting(0.5, "u_s level that counts as activation [-]", min=0.0,
                                           max=1.0)
+    mef: MEFConfig = setting(MEFConfig(), "mechano-electric feedback (off by default)")
