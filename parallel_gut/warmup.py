@@ -27,7 +27,11 @@ WARMUP_CHUNK_STEPS = 50
 
 
 def _warmup_key(cfg: Config) -> dict:
-    return {"geometry": to_dict(cfg.geometry), "ep": to_dict(cfg.ep),
+    # Without ``ep.mef``: the warm-up is the EP alone on the reference configuration, where
+    # the feedback is exactly inert (lambda = J = 1: no current, D_eff = D), so it is the same
+    # warm-up with MEF on or off (and the keys stored before MEF existed still match).
+    ep = {k: v for k, v in to_dict(cfg.ep).items() if k != "mef"}
+    return {"geometry": to_dict(cfg.geometry), "ep": ep,
             "duration_s": cfg.warmup.duration_s, "mesh": mesh_key(cfg.geometry)}
 
 

@@ -169,9 +169,10 @@ def plane_activation_times(ep: Electrophysiology, times: np.ndarray, probes_cm) 
 
 
 def cable_activation_run(comm, h_cm: float, dt_s: float, t_end_s: float, probes_cm,
-                         overrides=(), scene: str = "ep-cable") -> np.ndarray:
+                         overrides=(), scene: str = "ep-cable", prepare=None) -> np.ndarray:
     """Activation times at ``probes_cm`` of the slab scene ``scene`` with cells of length h
-    along it and EP step dt (default scheme unless ``overrides`` say otherwise)."""
+    along it and EP step dt (default scheme unless ``overrides`` say otherwise).
+    ``prepare(ep, integrator)``: called before the integration (e.g. :func:`prescribed_stretch`)."""
     from parallel_gut import config
     base = config.load(scene, list(overrides))
     cells = int(round(base.geometry.slab.length_cm / h_cm))
@@ -180,8 +181,38 @@ def cable_activation_run(comm, h_cm: float, dt_s: float, t_end_s: float, probes_
     domain = mesh.build(cfg.geometry, comm)
     ep = Electrophysiology(domain, cfg.ep)
     integrator = make_integrator(ep)
+    if prepare is not None:
+        prepare(ep, integrator)
     integrator.advance(t_end_s)
     return plane_activation_times(ep, integrator.activation.times, probes_cm)
+
+
+def prescribed_stretch(displacement):
+    """A ``prepare`` of :func:`cable_activation_run`: the wall held in the deformation
+    ``displacement(x) -> (3, n)`` (a P1 field; slab fibres l = x, c = y), handed to the EP
+    once through the mechano-electric transfer (``ep.mef`` must be enabled), as a mechanics
+    solve would. The transfer is returned by the call, for inspection."""
+    from dolfinx import fem
+
+    from parallel_gut import compat
+    from parallel_gut.mechanics import fibres
+    from parallel_gut.mechano_electric import StretchFeedback
+
+    def prepare(ep, integrator):
+        u = fem.Function(compat.function_space(ep.domain.mesh, "Lagrange", 1, (3,)))
+        u.interpolate(displacement)
+        feedback = StretchFeedback(ep, integrator, u, fibres.uniform((1, 0, 0), (0, 1, 0), 0.0),
+                                   ep.cfg.mef)
+        feedback.transfer()
+        return feedback
+    return prepare
+
+
+def uniform_stretch(lam: float):
+    """The displacement of a uniform isochoric stretch ``lam`` along the slab (x), the
+    cross-section contracted by lam^(-1/2): F = diag(lam, lam^-1/2, lam^-1/2), J = 1."""
+    across = lam ** -0.5 - 1.0
+    return lambda x: np.vstack([(lam - 1.0) * x[0], across * x[1], across * x[2]])
 
 
 def cable_activation_errors(comm, hs, t_end_s: float, probes_cm, overrides=(),
