@@ -159,8 +159,8 @@ def build(cfg: Config, comm=MPI.COMM_WORLD, timer: Timer | None = None) -> Simul
             mechanics = Mechanics(domain, cfg.mechanics, spaces=spaces, contact=contact,
                                   timer=timer,
                                   extra_terms=[p.residual_terms for p in pathologies])
-        coupling = StaggeredCoupling(cfg, comm, has_ep=ep is not None, feedback=mechano_electric
-                                     .configured(cfg, ep, integrator, mechanics, timer))
+        feedback = mechano_electric.configured(cfg, ep, integrator, mechanics, timer)  # ep.mef
+        coupling = StaggeredCoupling(cfg, comm, has_ep=ep is not None, feedback=feedback)
         recorder = Recorder(cfg, domain, ep, mechanics, contact)
     set_up()
     return Simulation(cfg, comm, timer, domain, coupling, recorder, ep, integrator,

@@ -45,6 +45,23 @@ def _cable_operators(cfg: EPConfig, length_cm: float, cells: int, diffusion_scal
     return centres, fraction, eps_icc, diffusion
 
 
+def _probe_events(centres, probes, threshold: float) -> list:
+    """solve_ivp events: u_s at each probe (linear between the neighbouring centres) crossing
+    ``threshold`` upwards."""
+    right = np.clip(np.searchsorted(centres, probes), 1, len(centres) - 1)
+    w_right = np.clip((probes - centres[right - 1]) / (centres[right] - centres[right - 1]),
+                      0.0, 1.0)
+
+    def probe_event(k):
+        i0, w = right[k] - 1, w_right[k]
+
+        def event(t, y, stim):
+            return (1.0 - w) * y[4 * i0] + w * y[4 * i0 + 4] - threshold
+        event.direction = 1.0
+        return event
+    return [probe_event(k) for k in range(len(probes))]
+
+
 def cable_activation_reference(cfg: EPConfig, length_cm: float, probes_cm, t_end_s: float,
                                cells: int = 2000, rtol: float = 1e-9, atol: float = 1e-11,
                                initial_state=(0.0, 0.0, 0.0, 0.0), sac=(0.0, 0.0),
@@ -63,12 +80,6 @@ def cable_activation_reference(cfg: EPConfig, length_cm: float, probes_cm, t_end
         c_s, c_i = smc.gap_junction_1_s, -icc.gap_junction_1_s
     centres, fraction, eps_icc, diffusion = _cable_operators(cfg, length_cm, cells,
                                                              diffusion_scale)
-    probes = np.atleast_1d(np.asarray(probes_cm, float))
-    # linear interpolation weights of u_s at the probes between neighbouring centres
-    right = np.clip(np.searchsorted(centres, probes), 1, cells - 1)
-    w_right = np.clip((probes - centres[right - 1]) / (centres[right] - centres[right - 1]),
-                      0.0, 1.0)
-
     def rhs(t, y, stim):
         U = y.reshape(-1, 4)
         us, vs, ui, vi = U.T
@@ -97,15 +108,8 @@ def cable_activation_reference(cfg: EPConfig, length_cm: float, probes_cm, t_end
         J[:, 3, 3] = -eps_icc
         return sp.block_diag(list(J), format="csr") + diffusion
 
-    def probe_event(k):
-        i0, w = right[k] - 1, w_right[k]
-
-        def event(t, y, stim):
-            return (1.0 - w) * y[4 * i0] + w * y[4 * i0 + 4] - cfg.activation_threshold
-        event.direction = 1.0
-        return event
-
-    events = [probe_event(k) for k in range(len(probes))]
+    probes = np.atleast_1d(np.asarray(probes_cm, float))
+    events = _probe_events(centres, probes, cfg.activation_threshold)
     y = np.tile(np.asarray(initial_state, float), cells)
     switches = sorted({st.start_s, st.start_s + st.duration_s}) if st.amplitude else []
     stops = [s for s in switches if 0.0 < s < t_end_s] + [t_end_s]
