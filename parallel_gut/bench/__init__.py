@@ -54,6 +54,8 @@ BENCHMARKS = {
                                "against error for P1-P1 and P2-P1 walls over mesh sizes"),
     "mechanics-levers": ("mechanics_levers", {}, "mechanics and EP: each cost lever alone "
                          "against the default on the coarse mesentery window"),
+    "mef": ("mef", {}, "mechano-electric feedback: healthy and severe-hernia scenes with the "
+            "stretch-activated current off and on over g_sac (period, delay, cost)"),
 }
 
 
