@@ -172,10 +172,11 @@ def _figure(rows: list[dict]):
         axes[3].plot(g, [r["wall_s"] for r in mine], "s-", label=scene)
     axes[0].set(xlabel="g_sac [1/s] (0: off)", ylabel="change of the wave delay [s]")
     axes[1].set(xlabel="g_sac [1/s]", ylabel="change of the activation past\nthe strangulation [s]")
-    axes[2].set(xlabel="g_sac [1/s]", ylabel="largest change of u_s at the probes [-]")
+    axes[2].set(xlabel="g_sac [1/s]", ylabel="max change of u_s at the probes [-]")
     axes[3].set(xlabel="g_sac [1/s]", ylabel="wall time [s]")
     axes[0].legend()
     fig.suptitle("mechano-electric feedback (stretch-activated current, fibre l)")
+    fig.tight_layout()
     return fig
 
 
