@@ -90,6 +90,21 @@ def test_the_reaction_jacobian_carries_the_stretch_activated_current():
     assert jacobian_norm_bound(ep, U) >= np.max(np.sum(np.abs(J), axis=2))
 
 
+def test_the_time_integrators_keep_their_order_with_the_current():
+    """With I_sac (and the deformed conduction) on a stretched slab, every scheme converges
+    at its order in time against a fine CN reference, as without (tests/test_ep.py): the
+    current is in R and in the Newton Jacobian of the implicit types."""
+    cfg = config.load("ep-cable", _mef(g_sac_1_s=3.0, deformed_conduction=True)).ep
+    dts = [0.04, 0.02, 0.01]
+    orders = {"beuler": 1, "cn": 2, "arkimex": 2, "strang": 2}
+    errors = verification.ep_temporal_errors(
+        list(orders), dts, MPI.COMM_SELF, cfg=cfg,
+        prepare=verification.prescribed_stretch(verification.uniform_stretch(STRETCH)))
+    for scheme, order in orders.items():
+        rate = verification.rates(dts, errors[scheme])[-1]
+        assert abs(rate - order) <= 0.15, (scheme, rate, errors[scheme])
+
+
 # --------------------------------------------------------------------------------------------
 # The coupled slab (EP + mechanics): off is today's code; the transfer's checkpoint
 COUPLED = ["scene.physics=['ep','mechanics']", "geometry.slab.cells_along=20",

@@ -123,16 +123,21 @@ def smooth_initial_state(ep: Electrophysiology) -> None:
 
 
 def ep_temporal_errors(schemes, dts, comm=MPI.COMM_WORLD, t_end: float = 2.0,
-                       reference_dt: float | None = None, n_along: int = 20):
-    """u_s L2 error at t_end for each scheme and step, against a fine CN reference."""
+                       reference_dt: float | None = None, n_along: int = 20,
+                       cfg: EPConfig | None = None, prepare=None):
+    """u_s L2 error at t_end for each scheme and step, against a fine CN reference.
+    ``cfg``: the EP parameters (default Table A.1); ``prepare(ep, None)``: called on each
+    model before its integrator is made (e.g. :func:`prescribed_stretch`)."""
     domain = slab_domain(comm, 4.0, 0.4, n_along, 1)
-    cfg = EPConfig()
+    cfg = cfg if cfg is not None else EPConfig()
     tight = {"ep_ksp_rtol": 1e-12, "ep_snes_rtol": 1e-12, "ep_snes_atol": 1e-14,
              "ep_split_ksp_rtol": 1e-12}
 
     def solve(scheme, dt):
         ep = Electrophysiology(domain, EPConfig(**{**cfg.__dict__}))
         smooth_initial_state(ep)
+        if prepare is not None:
+            prepare(ep, None)
         integrator = integrate(ep, scheme, dt, t_end, options=tight)
         return ep, ep.owned(integrator.x).copy()
 
