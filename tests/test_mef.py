@@ -170,21 +170,24 @@ def test_with_the_feedback_off_the_answers_are_those_of_an_inert_feedback():
 
 
 def test_a_restart_from_the_checkpoint_continues_the_feedback_exactly(tmp_path):
-    """MEF on with the deformed conduction: stopped at 1 s, written as a checkpoint (the
-    coupling's ``coupling_mef_stretch``), read into a new build and continued to 2 s: the
-    same states as the uninterrupted run, the stretches and the stiffness too."""
+    """MEF on with the deformed conduction: stopped at 1.5 s (the wall already deformed),
+    written as a checkpoint (the coupling's ``coupling_mef_stretch``), read into a new build
+    and continued to 2.5 s: the same states as the uninterrupted run, the stretches and the
+    stiffness too. (A stale diffusion operator after a stiffness change, the integrators'
+    ``stiffness_changed`` left out, differs here by 1.4e-3.)"""
     keys = _mef(g_sac_1_s=5.0, deformed_conduction=True)
-    whole = _coupled(keys, t_end=2.0)
-    part = _coupled(keys, t_end=1.0)
-    simulation.save(tmp_path / "checkpoint", part, 1.0)
+    whole = _coupled(keys, t_end=2.5)
+    part = _coupled(keys, t_end=1.5)
+    assert np.max(np.abs(part.coupling.feedback.stretch - 1.0)) > 0.01   # deformed by then
+    simulation.save(tmp_path / "checkpoint", part, 1.5)
     fresh = simulation.build(config.load("ep-cable", COUPLED + keys), MPI.COMM_SELF)
     t = simulation.restore(tmp_path / "checkpoint", fresh)
-    assert t == 1.0
+    assert t == 1.5
     assert np.array_equal(fresh.coupling.feedback.stretch, part.coupling.feedback.stretch)
     difference = fresh.ep.K.copy()
     difference.axpy(-1.0, part.ep.K)
     assert difference.norm() == 0.0 and part.ep.K.norm() > 0.0   # the deformed stiffness back
-    simulation.advance(fresh, t, 2.0)
+    simulation.advance(fresh, t, 2.5)
     assert np.max(np.abs(_state(fresh) - _state(whole))) <= 1e-12
     assert np.max(np.abs(fresh.coupling.feedback.stretch - whole.coupling.feedback.stretch)) \
         <= 1e-12
