@@ -143,7 +143,8 @@ def test_with_the_feedback_off_nothing_is_built_compiled_or_assembled(monkeypatc
     def refused(*args, **kwargs):
         raise AssertionError("MEF code ran with ep.mef off")
     with monkeypatch.context() as off:
-        for owner, name in ((mechano_electric, "StretchFeedback"), (model, "StretchActivatedCurrent"),
+        for owner, name in ((mechano_electric, "StretchFeedback"),
+                            (model, "StretchActivatedCurrent"),
                             (model.Electrophysiology, "set_stiffness")):
             off.setattr(owner, name, refused)
         sim = _coupled([], t_end=1.0)

@@ -101,7 +101,8 @@ SHIFT_RTOL = 1e-10
 class LinearPart:
     """F = M xdot + K x and its Jacobian shift*M + K, rebuilt only when the shift changes
     (by more than :data:`SHIFT_RTOL`: the residual keeps the exact shift, so a Newton step
-    of this linear problem on an operator 1e-10 off converges to the same solution)."""
+    of this linear problem on an operator 1e-10 off converges to the same solution) or K
+    does (:meth:`invalidate`: the deformed wall's conduction, ``ep.mef``)."""
 
     def __init__(self, ep: Electrophysiology):
         self.M, self.K = ep.M, ep.K

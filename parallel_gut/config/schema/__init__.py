@@ -32,5 +32,5 @@ __all__ = [
     "ConstrictionConfig", "ContactConfig", "CouplingConfig", "EPConfig", "GeometryConfig",
     "HertzConfig", "IncrementConfig", "LayerParameters", "MaterialTable", "MechanicsConfig",
     "MEFConfig", "OutputConfig", "PrescribedActivation", "Probe", "RobinConfig", "SceneInfo",
-    "SlabGeometry", "StimulusConfig", "TimeConfig", "TubeGeometry", "WarmupConfig", "Zone", "ZoneMaterial",
-    "setting"]
+    "SlabGeometry", "StimulusConfig", "TimeConfig", "TubeGeometry", "WarmupConfig", "Zone",
+    "ZoneMaterial", "setting"]
