@@ -123,16 +123,21 @@ def smooth_initial_state(ep: Electrophysiology) -> None:
 
 
 def ep_temporal_errors(schemes, dts, comm=MPI.COMM_WORLD, t_end: float = 2.0,
-                       reference_dt: float | None = None, n_along: int = 20):
-    """u_s L2 error at t_end for each scheme and step, against a fine CN reference."""
+                       reference_dt: float | None = None, n_along: int = 20,
+                       cfg: EPConfig | None = None, prepare=None):
+    """u_s L2 error at t_end for each scheme and step, against a fine CN reference.
+    ``cfg``: the EP parameters (default Table A.1); ``prepare(ep, None)``: called on each
+    model before its integrator is made (e.g. :func:`prescribed_stretch`)."""
     domain = slab_domain(comm, 4.0, 0.4, n_along, 1)
-    cfg = EPConfig()
+    cfg = cfg if cfg is not None else EPConfig()
     tight = {"ep_ksp_rtol": 1e-12, "ep_snes_rtol": 1e-12, "ep_snes_atol": 1e-14,
              "ep_split_ksp_rtol": 1e-12}
 
     def solve(scheme, dt):
         ep = Electrophysiology(domain, EPConfig(**{**cfg.__dict__}))
         smooth_initial_state(ep)
+        if prepare is not None:
+            prepare(ep, None)
         integrator = integrate(ep, scheme, dt, t_end, options=tight)
         return ep, ep.owned(integrator.x).copy()
 
@@ -169,9 +174,10 @@ def plane_activation_times(ep: Electrophysiology, times: np.ndarray, probes_cm) 
 
 
 def cable_activation_run(comm, h_cm: float, dt_s: float, t_end_s: float, probes_cm,
-                         overrides=(), scene: str = "ep-cable") -> np.ndarray:
+                         overrides=(), scene: str = "ep-cable", prepare=None) -> np.ndarray:
     """Activation times at ``probes_cm`` of the slab scene ``scene`` with cells of length h
-    along it and EP step dt (default scheme unless ``overrides`` say otherwise)."""
+    along it and EP step dt (default scheme unless ``overrides`` say otherwise).
+    ``prepare(ep, integrator)``: called before the integration (e.g. :func:`prescribed_stretch`)."""
     from parallel_gut import config
     base = config.load(scene, list(overrides))
     cells = int(round(base.geometry.slab.length_cm / h_cm))
@@ -180,8 +186,38 @@ def cable_activation_run(comm, h_cm: float, dt_s: float, t_end_s: float, probes_
     domain = mesh.build(cfg.geometry, comm)
     ep = Electrophysiology(domain, cfg.ep)
     integrator = make_integrator(ep)
+    if prepare is not None:
+        prepare(ep, integrator)
     integrator.advance(t_end_s)
     return plane_activation_times(ep, integrator.activation.times, probes_cm)
+
+
+def prescribed_stretch(displacement):
+    """A ``prepare`` of :func:`cable_activation_run`: the wall held in the deformation
+    ``displacement(x) -> (3, n)`` (a P1 field; slab fibres l = x, c = y), handed to the EP
+    once through the mechano-electric transfer (``ep.mef`` must be enabled), as a mechanics
+    solve would. The transfer is returned by the call, for inspection."""
+    from dolfinx import fem
+
+    from parallel_gut import compat
+    from parallel_gut.mechanics import fibres
+    from parallel_gut.mechano_electric import StretchFeedback
+
+    def prepare(ep, integrator):
+        u = fem.Function(compat.function_space(ep.domain.mesh, "Lagrange", 1, (3,)))
+        u.interpolate(displacement)
+        feedback = StretchFeedback(ep, integrator, u, fibres.uniform((1, 0, 0), (0, 1, 0), 0.0),
+                                   ep.cfg.mef)
+        feedback.transfer()
+        return feedback
+    return prepare
+
+
+def uniform_stretch(lam: float):
+    """The displacement of a uniform isochoric stretch ``lam`` along the slab (x), the
+    cross-section contracted by lam^(-1/2): F = diag(lam, lam^-1/2, lam^-1/2), J = 1."""
+    across = lam ** -0.5 - 1.0
+    return lambda x: np.vstack([(lam - 1.0) * x[0], across * x[1], across * x[2]])
 
 
 def cable_activation_errors(comm, hs, t_end_s: float, probes_cm, overrides=(),
