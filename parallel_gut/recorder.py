@@ -17,7 +17,9 @@ diagnostics compare
   is held to elsewhere (docs/contact.md: penetration <= 1 % of h, the augmented Lagrangian's
   default tolerance);
 * the incompressibility defect ``volume_defect`` = ||J - 1||_L2 / |Omega|^(1/2) with
-  :data:`VOLUME_DEFECT_BOUND`.
+  :data:`VOLUME_DEFECT_BOUND`. Beside it, not flagged, ``slice_volume_change``: the largest
+  volume change of a 1 cm slice of the wall (:meth:`Mechanics.slice_volume_change`), the
+  volume the wall moves rather than J's mesh-scale oscillation.
 
 The first output beyond either prints one ``warning:`` line on rank 0; ``results
 ["violations"]`` lists each kind once (first time, worst value, tolerance), empty when none.
@@ -174,6 +176,7 @@ class Recorder:
         mech, contact = self.mechanics, self.contact
         entry = {"t_s": float(t), "max_displacement_cm": mech.max_displacement(),
                  "volume_defect": mech.volume_change(),
+                 "slice_volume_change": mech.slice_volume_change(),
                  "rss_MiB": mech.comm.allreduce(resident_mib(), op=MPI.MAX)}
         if report is not None:
             entry.update(newton_its=report.newton_its, cutbacks=report.cutbacks,
@@ -276,6 +279,8 @@ class Recorder:
             results["peak_displacement_cm"] = self.peaks["peak_displacement_cm"]
             results["peak_volume_defect"] = max(
                 (h["volume_defect"] for h in self.history), default=0.0)
+            results["peak_slice_volume_change"] = max(
+                (h["slice_volume_change"] for h in self.history), default=0.0)
             self._manometry(results["probes"])
         results["zones"] = self.zones.results(
             integrator.activation.times if ep is not None else None,

@@ -287,6 +287,23 @@ def band_activation(mech, cfg):
 
 
 @pytest.mark.mpi
+@pytest.mark.parametrize("element", ["P1-P1", "P2-P1"])
+def test_the_wall_keeps_its_volume_while_j_oscillates(element, petsc_options):
+    """A contraction band on the slab: the whole wall's volume is kept to the Newton
+    tolerance (one slice longer than the slab: the constant is in the pressure space),
+    though ||J - 1||_L2 is not small; slices of 0.5 cm see the volume the band moves."""
+    petsc_options(mech_snes_rtol=1e-12, mech_snes_atol=1e-12)
+    cfg = mechanics_config(element=element, linear_solver="fieldsplit")
+    mech = Mechanics(slab(1), cfg)
+    band_activation(mech, cfg)
+    mech.solve()
+    defect = mech.volume_change()
+    assert defect > 1e-3
+    assert mech.volume.slice_change(width_cm=10.0) < 1e-9
+    assert mech.volume.slice_change(width_cm=0.5) > 1e-4
+
+
+@pytest.mark.mpi
 def test_newton_converges_quadratically(petsc_options):
     """Residual ratios near the solution: order log(r_k+1/r_k) / log(r_k/r_k-1) ~ 2."""
     petsc_options(mech_snes_rtol=1e-14, mech_snes_atol=1e-13)

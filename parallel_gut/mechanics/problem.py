@@ -57,6 +57,7 @@ from parallel_gut.mechanics.material import Material
 from parallel_gut.mechanics.predictor import Predictor
 from parallel_gut.mechanics.solver import PREFIX, reason_name, snes_problem
 from parallel_gut.mechanics.spaces import MixedSpaces
+from parallel_gut.mechanics.volume import VolumeMeasures
 from parallel_gut.mesh.tags import END_DISTAL, END_PROXIMAL
 from parallel_gut.timing import Timer
 
@@ -124,6 +125,7 @@ class Mechanics:
         self.forms = mechanics_forms.build(domain, cfg, self.state, self.activation,
                                            self.fibres, self.material, contact,
                                            extra_terms)
+        self.volume = VolumeMeasures(domain, self.forms.J, self.forms.dx)
         self.bcs = self._dirichlet_bcs(dirichlet)
         self.problem, self._fieldsplit = snes_problem(
             self.forms, self.state, self.bcs, self.spaces, cfg.linear_solver, prefix,
@@ -270,12 +272,12 @@ class Mechanics:
         return self.comm.allreduce(local, op=MPI.MAX)
 
     def volume_change(self) -> float:
-        """|| J - 1 ||_L2 / |Omega|^(1/2) (incompressibility defect)."""
-        dx = self.forms.dx
-        err = fem.assemble_scalar(fem.form((self.forms.J - 1.0) ** 2 * dx))
-        vol = fem.assemble_scalar(fem.form(1.0 * dx))
-        err, vol = self.comm.allreduce(err, op=MPI.SUM), self.comm.allreduce(vol, op=MPI.SUM)
-        return float(np.sqrt(err / vol))
+        """|| J - 1 ||_L2 / |Omega|^(1/2) (incompressibility defect; :mod:`.volume`)."""
+        return self.volume.defect()
+
+    def slice_volume_change(self) -> float:
+        """The largest volume change of a slice of the wall (:mod:`.volume`)."""
+        return self.volume.slice_change()
 
     def dofs(self) -> int:
         return self.spaces.dofs()
