@@ -139,6 +139,7 @@ def quantities(folder: Path) -> dict:
                                           else q["first_activation_s"] for q in lumen], float),
             "wave_delay": res.get("activation_delay_s"),
             "volume_defect": res.get("peak_volume_defect"),
+            "slice_volume_change": res.get("peak_slice_volume_change"),
             "dofs": summary["mesh"].get("mechanics_dofs", 0) + summary["mesh"].get("ep_dofs", 0),
             "wall_s": summary["phases"]["total"]["wall_s"],
             "peak_rss_MiB": summary["memory"]["peak_rss_per_rank_MiB"],

@@ -36,28 +36,42 @@ from parallel_gut.bench.coupled_convergence import (CONTACT_RATIO, PENALTY_LENGT
 
 WORK = Path("results") / "work-precision-runs"
 SCENE = "mesentery"
-#: (element, mesh size [cm]) of every run, cheapest first; the last P2-P1 one is the reference
+#: (element, mesh size [cm]) of every gmsh run, cheapest first; the last P2-P1 one is the
+#: reference
 POINTS = (("P1-P1", 0.35), ("P1-P1", 0.25), ("P1-P1", 0.2),
           ("P2-P1", 0.6), ("P2-P1", 0.5), ("P2-P1", 0.35), ("P2-P1", 0.25))
 QUICK_POINTS = (("P1-P1", 0.5), ("P2-P1", 0.6))
+#: (element, mesh size [cm], wall layers, zeta_factor) of the structured tubes
+#: (geometry.tube.wall_layers, mesh/layered_u_tube.py): what the layers through the wall buy
+LAYERED = (("P1-P1", 0.35, 2, 0.1), ("P1-P1", 0.35, 4, 0.1), ("P1-P1", 0.35, 4, 0.01),
+           ("P1-P1", 0.25, 4, 0.1), ("P2-P1", 0.5, 2, 0.1))
 #: element -> its --set options beyond the element itself
 ELEMENT_SETS = {"P1-P1": (), "P2-P1": ("mechanics.quadrature_degree=2",)}
 
 
-def _sets(element: str, h: float, quick: bool) -> list[str]:
+def _sets(element: str, h: float, quick: bool, layers: int = 0, zeta: float = 0.1
+          ) -> list[str]:
     warmup = 20.0 if quick else config.load(SCENE, []).warmup.duration_s
     window = 4.0 if quick else WINDOW_S
     return [f"warmup.duration_s={warmup:g}", f"time.end_time_s={warmup + window:g}",
             f"geometry.tube.mesh_size_cm={h:g}",
             f"geometry.tube.contact_mesh_size_cm={round(CONTACT_RATIO * h, 3):g}",
+            f"geometry.tube.wall_layers={layers}", f"mechanics.zeta_factor={zeta:g}",
             f"mechanics.element={element}", *ELEMENT_SETS[element],
             f"contact.penalty_length_cm={PENALTY_LENGTH_CM:g}", "output.fields=false"]
 
 
-def _run(element: str, h: float, comm, quick: bool) -> Path:
-    folder = WORK / f"{element}-h{h:g}{'-quick' if quick else ''}"
+def _name(element: str, h: float, layers: int = 0, zeta: float = 0.1) -> str:
+    """The run's folder and label (the gmsh runs keep their earlier names)."""
+    return (f"{element}-h{h:g}" + (f"-L{layers}" if layers else "")
+            + (f"-zeta{zeta:g}" if zeta != 0.1 else ""))
+
+
+def _run(point: tuple, comm, quick: bool) -> Path:
+    folder = WORK / (_name(*point) + ("-quick" if quick else ""))
     if not (folder / "summary.json").exists():
-        simulation.run_scene(config.load(SCENE, _sets(element, h, quick)), folder, comm)
+        simulation.run_scene(config.load(SCENE, _sets(point[0], point[1], quick, *point[2:])),
+                             folder, comm)
     return folder
 
 
@@ -76,23 +90,25 @@ def run(out_dir, comm, quick: bool = False) -> dict:
     out = prepare(out_dir, comm)
     points = QUICK_POINTS if quick else POINTS
     q = {}
-    for element, h in points:
-        folder = _run(element, h, comm, quick)
-        q[element, h] = v = quantities(folder)
+    for point in (*points, *(() if quick else LAYERED)):
+        folder = _run(point, comm, quick)
+        q[point] = v = quantities(folder)
         v.update(_window_times(folder))
         if comm.rank == 0:
-            print(f"bench work-precision-coupled: {element} h = {h:g} cm: peak |u| "
+            print(f"bench work-precision-coupled: {_name(*point)}: peak |u| "
                   f"{v['peak_displacement']:.4f} cm, volume defect {v['volume_defect']:.4f}, "
                   f"wall {v['wall_s']:.0f} s", flush=True)
     reference = [p for p in points if p[0] == "P2-P1"][-1]
     ref = q[reference]
-    runs = [{"element": element, "mesh_size_cm": h,
-             "contact_mesh_size_cm": round(CONTACT_RATIO * h, 3),
+    runs = [{"element": p[0], "mesh_size_cm": p[1], "wall_layers": (p[2:] or (0,))[0],
+             "zeta_factor": (p[3:] or (0.1,))[0],
+             "contact_mesh_size_cm": round(CONTACT_RATIO * p[1], 3),
              "dofs": v["dofs"], "wall_s": v["wall_s"], "mechanics_s": v["mechanics_s"],
              "krylov_s": v["krylov_s"], "peak_rss_MiB": v["peak_rss_MiB"],
              "newton_its": v["newton_its"], "values": {k: v[k] for k in SCALARS},
-             "errors": errors(v, ref) if (element, h) != reference else None}
-            for (element, h), v in q.items()]
+             "slice_volume_change": v["slice_volume_change"],
+             "errors": errors(v, ref) if p != reference else None}
+            for p, v in q.items()]
     rich = {}
     p2 = [h for element, h in points if element == "P2-P1"][-3:]
     if len(p2) == 3 and np.isclose(p2[0] / p2[1], p2[1] / p2[2], rtol=0.05):
@@ -113,31 +129,38 @@ def run(out_dir, comm, quick: bool = False) -> dict:
                 _figure(runs) if comm.rank == 0 else None)
 
 
+#: (element, structured?) -> the line style of its series in the figure (layered points
+#: are not a ladder: markers only)
+SERIES_MARKERS = {("P1-P1", False): "o-", ("P2-P1", False): "s-", ("P1-P1", True): "^",
+                  ("P2-P1", True): "D"}
+
+
 def _figure(runs):
     plt = pyplot()
     fig, axes = plt.subplots(2, 5, figsize=(19, 7.5), sharex=True, layout="constrained")
-    keys = [k for k in QOIS if k != "volume_defect"] + ["volume_defect"]
+    keys = [k for k in QOIS if k != "volume_defect"] + ["volume_defect", "slice_volume_change"]
+    values = {"volume_defect": lambda r: r["values"]["volume_defect"],   # absolute figures
+              "slice_volume_change": lambda r: r.get("slice_volume_change")}
     for ax, key in zip(axes.ravel(), keys):
-        for element, marker in (("P1-P1", "o-"), ("P2-P1", "s-")):
-            sel = [r for r in runs if r["element"] == element]
-            if key == "volume_defect":
-                pts = [(r["wall_s"], r["values"][key], r["mesh_size_cm"]) for r in sel]
-            else:
-                pts = [(r["wall_s"], r["errors"][key], r["mesh_size_cm"]) for r in sel
-                       if r["errors"] and r["errors"].get(key) is not None]
-            pts = [(w, max(e, 1e-6), h) for w, e, h in pts if e is not None]
+        for (element, layers), marker in SERIES_MARKERS.items():
+            sel = [r for r in runs if r["element"] == element and
+                   (r["wall_layers"] > 0) == layers]
+            value = values.get(key, lambda r: (r["errors"] or {}).get(key))
+            pts = [(r["wall_s"], max(value(r), 1e-6), r) for r in sel if value(r) is not None]
             if not pts:
                 continue
-            ax.loglog([p[0] for p in pts], [p[1] for p in pts], marker, label=element)
-            for w, e, h in pts:
-                ax.annotate(f"{h:g}", (w, e), fontsize=6, textcoords="offset points",
+            ax.loglog([p[0] for p in pts], [p[1] for p in pts], marker,
+                      label=element + (" layered" if layers else " gmsh"))
+            for w, e, r in pts:
+                label = f"{r['mesh_size_cm']:g}" + \
+                    (f" L{r['wall_layers']}" if r["wall_layers"] else "") + \
+                    (f" z{r['zeta_factor']:g}" if r["zeta_factor"] != 0.1 else "")
+                ax.annotate(label, (w, e), fontsize=6, textcoords="offset points",
                             xytext=(3, 3))
-        ax.axhline(0.01 if key == "volume_defect" else 0.05, color="grey", ls=":", lw=0.8)
-        ax.set_title(key.replace("_", " ") + (" (value)" if key == "volume_defect" else ""),
-                     fontsize=9)
+        ax.axhline(0.01 if key in values else 0.05, color="grey", ls=":", lw=0.8)
+        ax.set_title(key.replace("_", " ") + (" (value)" if key in values else ""), fontsize=9)
         ax.set_xlabel("wall time of the window [s]")
     for ax in axes[:, 0]:
         ax.set_ylabel("relative error against the finest P2-P1")
-    axes.ravel()[len(keys) - 1].legend(fontsize=7, loc="best")   # both elements have a volume defect
-    axes.ravel()[-1].axis("off")
+    axes.ravel()[len(keys) - 1].legend(fontsize=7, loc="best")   # every series has a value
     return fig

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from parallel_gut.post import report
+from parallel_gut.post import findings, report
 
 SCENES = ("unconfined", "mesentery", "hernia-moderate", "hernia-severe", "adhesion")
 
@@ -149,7 +149,7 @@ def _table(runs: dict, runs_dir: Path, page: Path, preset: str) -> list[str]:
         f"{cfg['warmup']['duration_s']} s; mechanics every {cfg['coupling']['mechanics_every']} EP "
         f"steps of {cfg['ep']['dt_s']} s; {runs['mesentery']['summary']['ranks']} rank(s).",
         "",
-        "| scene | peak \\|u\\| [cm] | \\|u\\| at paper_1 [cm] | smallest gap [cm] | "
+        "| scene | peak \\|u\\| [cm] | \\|u\\| at paper_1 / paper_2 [cm] | smallest gap [cm] | "
         "outputs with contact | peak contact pressure [kPa] | wave delay s=4 -> 10.5 cm [s] | "
         "facing-wall distance change in the band (range) [cm] |",
         "|---|---|---|---|---|---|---|---|",
@@ -157,7 +157,8 @@ def _table(runs: dict, runs_dir: Path, page: Path, preset: str) -> list[str]:
     for n in SCENES:
         r = res[n]
         lines.append(f"| {n} | {_fmt(r.get('peak_displacement_cm'))} | "
-                     f"{_fmt(_amplitude(runs[n], 'paper_1'))} | "
+                     f"{_fmt(_amplitude(runs[n], 'paper_1'))} / "
+                     f"{_fmt(_amplitude(runs[n], 'paper_2'))} | "
                      f"{_fmt(r.get('smallest_gap_cm'))} | {_contact_outputs(runs[n])} | "
                      f"{_fmt(r.get('peak_contact_pressure_kPa'))} | "
                      f"{_fmt_delay(r.get('activation_delay_s'))} | "
@@ -199,6 +200,58 @@ def _window_phrase(runs: dict) -> str:
     return f"the {t0:g}-{t1:g} s window, {covers} the paper's t = {a:g}-{b:g} s"
 
 
+def _arrival(run: dict) -> str:
+    """Where the wave arrives in a run's window (post/findings.py)."""
+    w = findings.wave_arrival(run["summary"])
+    if w["silent_from_cm"] is None:
+        return (f"the wave reaches the last lumen probe ({w['probes'] - w['silent_probes']} of "
+                f"{w['probes']} probes activate in the window)")
+    return (f"no lumen probe from s = {w['silent_from_cm']:g} cm on activates in the window "
+            f"({w['silent_probes']} of {w['probes']} silent)")
+
+
+def _manometry(run: dict) -> str:
+    """The paper's pressure per zone: its mean, its change from the zone's rest 2 mu, and
+    its largest swing at the lumen probes (post/findings.py)."""
+    return "; ".join(f"{zone} {_fmt(z['mean_kPa'])} kPa ({z['change_from_rest_kPa']:+.2f} from "
+                     f"rest, swing {_fmt(z['swing_kPa'])})"
+                     for zone, z in findings.manometry_by_zone(run["summary"]).items())
+
+
+def _bend(runs: dict) -> str:
+    """The lumen pressure's swing on the loop against the limbs, healthy probes."""
+    parts = []
+    for n in ("unconfined", "mesentery"):
+        b = findings.bend_against_limbs(runs[n]["summary"])
+        parts.append(f"{n}: {_fmt(b['bend']['mean_swing_kPa'])} kPa on the loop against "
+                     f"{_fmt(b['limbs']['mean_swing_kPa'])} kPa on the limbs (ratio "
+                     f"{_fmt(b['ratio'])})")
+    return "mean swing of the paper's pressure at the lumen probes, " + "; ".join(parts)
+
+
+def _contact_rows(runs: dict, res: dict, cfg: dict) -> list[str]:
+    """The findings rows on contact and the hernia's strangulation."""
+    def zone(n, key, scale=1.0, digits=3):
+        return _fmt(scale * _zone(runs[n], "strangulation", key), digits=digits)
+    return [
+        "| the facing walls come into contact and separate again; contact raises the pressure "
+        f"| contact (gap below d_tol = {cfg['contact']['d_tol_cm']} cm) in "
+        f"{_contact_outputs(runs['mesentery'])} of {_outputs(runs['mesentery'])} outputs of the "
+        f"healthy tube, smallest gap {_fmt(res['mesentery'].get('smallest_gap_cm'))} cm, peak "
+        f"contact pressure {_fmt(res['mesentery'].get('peak_contact_pressure_kPa'))} kPa |",
+        "| hernia: in the strangulation zone the lumen is compressed; constant pressure from "
+        "the contact surfaces, higher in the severe case (abdominal load) | lumen closed by "
+        f"contact at {zone('hernia-moderate', 'contact_fraction', 100)} % (moderate) and "
+        f"{zone('hernia-severe', 'contact_fraction', 100)} % (severe) of the coupled outputs; "
+        f"mean contact pressure {zone('hernia-moderate', 'mean_contact_pressure_kPa')} and "
+        f"{zone('hernia-severe', 'mean_contact_pressure_kPa')} kPa, varying over the window by "
+        f"{zone('hernia-moderate', 'contact_pressure_variation', 100, 2)} % and "
+        f"{zone('hernia-severe', 'contact_pressure_variation', 100, 2)} % (std / mean); "
+        f"manometry: moderate {_manometry(runs['hernia-moderate'])}; severe "
+        f"{_manometry(runs['hernia-severe'])} |",
+    ]
+
+
 def _findings(runs: dict) -> list[str]:
     """The paper's findings next to this model's."""
     res = {n: r["summary"]["results"] for n, r in runs.items()}
@@ -208,11 +261,7 @@ def _findings(runs: dict) -> list[str]:
     ratio = peak["mesentery"] / peak["unconfined"] if peak["unconfined"] else float("nan")
     band, healthy = _facing_motion(runs["adhesion"]), _facing_motion(runs["mesentery"])
     return [
-        "",
-        "## Findings",
-        "",
-        "| the paper | this model |",
-        "|---|---|",
+        "", "## Findings", "", "| the paper | this model |", "|---|---|",
         f"| Robin springs (mesentery) reduce the displacement: 1.517 cm unconfined, about "
         f"0.85 cm with the springs (ratio 0.56) | peak {_fmt(peak['unconfined'])} cm unconfined, "
         f"{_fmt(peak['mesentery'])} cm with the springs (ratio {_fmt(ratio)}) |",
@@ -221,35 +270,25 @@ def _findings(runs: dict) -> list[str]:
         f"{_fmt(delay['mesentery'])} s |",
         "| the displacement is larger and fluctuates more without the springs | see the probe "
         "curves of the figures page |",
-        "| the facing walls come into contact and separate again; contact raises the pressure "
-        f"| contact (gap below d_tol = {cfg['contact']['d_tol_cm']} cm) in "
-        f"{_contact_outputs(runs['mesentery'])} of {_outputs(runs['mesentery'])} outputs of the "
-        f"healthy tube, smallest gap {_fmt(res['mesentery'].get('smallest_gap_cm'))} cm, peak "
-        f"contact pressure {_fmt(res['mesentery'].get('peak_contact_pressure_kPa'))} kPa |",
+        "| 'geometric pressure' at the corners of the tube | " + _bend(runs) + " |",
+        *_contact_rows(runs, res, cfg),
         "| moderate hernia: the wave propagates almost physiologically | wave delay "
-        f"{_fmt(delay['hernia-moderate'])} s vs {_fmt(delay['mesentery'])} s healthy |",
+        f"{_fmt(delay['hernia-moderate'])} s vs {_fmt(delay['mesentery'])} s healthy; "
+        f"{_arrival(runs['hernia-moderate'])} |",
         "| severe hernia: marked slowing of the wave in the strangulation and pre-strangulation "
-        f"zones | wave delay: {_fmt_delay(delay['hernia-severe'])} (healthy "
-        f"{_fmt(delay['mesentery'])} s); tests/test_scenes.py measures 0.5 s and more of extra "
-        "delay inside and past the zone on a longer record |",
+        f"zones; peristaltic contractions persist in the healthy region | wave delay: "
+        f"{_fmt_delay(delay['hernia-severe'])} (healthy {_fmt(delay['mesentery'])} s); "
+        f"{_arrival(runs['hernia-severe'])} (healthy tube: {_arrival(runs['mesentery'])}) |",
         "| severe hernia: much smaller displacement in the pre-strangulation zone (probe "
         f"(0, -17, 19.4)) | \\|u\\| at paper_1: {_fmt(_amplitude(runs['mesentery'], 'paper_1'))} "
         f"healthy, {_fmt(_amplitude(runs['hernia-moderate'], 'paper_1'))} moderate, "
-        f"{_fmt(_amplitude(runs['hernia-severe'], 'paper_1'))} severe (cm) |",
-        "| hernia: in the strangulation zone the lumen is compressed; constant pressure from "
-        "the contact surfaces, higher in the severe case (abdominal load) | lumen closed by "
-        f"contact at {_fmt(100 * _zone(runs['hernia-moderate'], 'strangulation', 'contact_fraction'))}"
-        f" % (moderate) and {_fmt(100 * _zone(runs['hernia-severe'], 'strangulation', 'contact_fraction'))}"
-        " % (severe) of the coupled outputs; mean contact pressure "
-        f"{_fmt(_zone(runs['hernia-moderate'], 'strangulation', 'mean_contact_pressure_kPa'))} "
-        f"and {_fmt(_zone(runs['hernia-severe'], 'strangulation', 'mean_contact_pressure_kPa'))}"
-        " kPa, varying over the window by "
-        f"{_fmt(100 * _zone(runs['hernia-moderate'], 'strangulation', 'contact_pressure_variation'), digits=2)}"
-        f" % and {_fmt(100 * _zone(runs['hernia-severe'], 'strangulation', 'contact_pressure_variation'), digits=2)}"
-        " % (std / mean) |",
+        f"{_fmt(_amplitude(runs['hernia-severe'], 'paper_1'))} severe (cm); at paper_2: "
+        f"{_fmt(_amplitude(runs['mesentery'], 'paper_2'))}, "
+        f"{_fmt(_amplitude(runs['hernia-moderate'], 'paper_2'))}, "
+        f"{_fmt(_amplitude(runs['hernia-severe'], 'paper_2'))} |",
         "| adhesion: the manometry in the band shows a slight constant pressure instead of "
-        "contraction waves | swing (max - min) of the paper's pressure at the band's probes "
-        + _swings(runs, ("facing_A", "s3.61")) + " |",
+        "contraction waves | " + _manometry(runs["adhesion"]) + "; swing (max - min) at the "
+        "band's probes " + _swings(runs, ("facing_A", "s3.61")) + " |",
         "| adhesion: the walls in the band stay together, no peristalsis there; activation after "
         "the band is delayed | facing walls of the band in contact at "
         f"{_fmt(100 * _zone(runs['adhesion'], 'adhesion', 'contact_fraction'))} % of the coupled "
@@ -262,7 +301,13 @@ def _findings(runs: dict) -> list[str]:
         "first activation at paper_2 "
         f"{_fmt(_first(runs['adhesion'], 'paper_2'))} s vs "
         f"{_fmt(_first(runs['mesentery'], 'paper_2'))} s healthy |",
-        "",
+        "", _differences(runs),
+    ]
+
+
+def _differences(runs: dict) -> str:
+    """The closing paragraph: where and why this model differs from the paper."""
+    return (
         "Where this differs from the paper: the springs reduce the displacement more than in the "
         "paper (ratio above; docs/model.md, 'Calibration', shows by a sweep that no choice of "
         "the free parameters meets both of the paper's peaks); the hernia ring, the abdominal "
@@ -273,7 +318,6 @@ def _findings(runs: dict) -> list[str]:
         "dimensions, docs/model.md), the activation law and its calibration (the paper's is "
         "in an earlier article we could not read), the diffusive layer coupling, and the "
         f"mesh (its errors: docs/accuracy.md) and {_window_phrase(runs)}; the paper's "
-        "manometry figures are compared "
-        "with the spatiotemporal maps of the figures page only by eye. The paper's 'geometric "
-        "pressure' at the corners appears here as the pressure concentrations at the bend.",
-    ]
+        "manometry figures are compared with the spatiotemporal maps of the figures page only "
+        "by eye. The manometry is the paper's pressure p + 2 mu J_a; its change from rest "
+        "subtracts each zone's 2 mu, the level of the resting wall.")

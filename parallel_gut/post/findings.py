@@ -1,0 +1,89 @@
+"""The paper's findings as measured figures of a stored run: where the wave arrives, the
+manometry per zone against its rest level, and the pressure at the bend against the limbs.
+
+All read ``summary.json`` alone (``results.probes``: each lumen probe's arc length s, first
+activation, mean and range of the paper's pressure p + 2 mu J_a over the coupled outputs).
+The paper's pressure at rest is 2 mu of the probe's zone (p = 0 and J_a = 1 in the unloaded,
+unactivated wall, docs/model.md), so a zone's mean minus 2 mu is what the wall's motion adds
+to it: the level a manometry catheter would read against the resting tube.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from parallel_gut.config import GeometryConfig
+from parallel_gut.config.loading import from_dict
+from parallel_gut.mesh.domain import zone_intervals
+from parallel_gut.mesh.u_tube import tube_centreline
+
+
+def _lumen(summary: dict) -> list[dict]:
+    """The lumen probes (named ``s<arc length>``) in order of s."""
+    probes = [p for p in summary["results"]["probes"] if p["name"].startswith("s")]
+    return sorted(probes, key=lambda p: p["s_cm"])
+
+
+def _geometry(summary: dict):
+    """(the run's GeometryConfig, its centreline), rebuilt from the stored configuration."""
+    geometry = from_dict(GeometryConfig, summary["config"]["geometry"])
+    return geometry, tube_centreline(geometry)
+
+
+def zone_at(summary: dict, s: float) -> str:
+    """The tissue zone at arc length ``s`` [cm], placed as the mesh places it (zones along a
+    limb by the centreline; later zones win)."""
+    geometry, line = _geometry(summary)
+    zone = "healthy"
+    for kind, s0, s1 in zone_intervals(geometry.zones, line):
+        if s0 <= s <= s1:
+            zone = kind
+    return zone
+
+
+def wave_arrival(summary: dict) -> dict:
+    """The first activation [s] of every lumen probe by its s [cm], and the arc length from
+    which on no probe activates in the window (None: every probe does)."""
+    lumen = _lumen(summary)
+    first = {round(p["s_cm"], 2): p.get("first_activation_s") for p in lumen}
+    silent = [s for s, t in first.items() if t is None]
+    reached = [s for s, t in first.items() if t is not None]
+    beyond = [s for s in silent if not reached or s > max(reached)]
+    return {"first_activation_s": first,
+            "silent_from_cm": min(beyond) if beyond else None,
+            "silent_probes": len(silent), "probes": len(first)}
+
+
+def manometry_by_zone(summary: dict) -> dict:
+    """Per zone: the mean of the lumen probes' mean paper pressure [kPa], its change from
+    the zone's rest level 2 mu [kPa], and the largest swing (max - min) [kPa]."""
+    material = summary["config"]["mechanics"]["material"]
+    out: dict[str, list] = {}
+    for p in _lumen(summary):
+        if p.get("pressure_mean_kPa") is not None:
+            out.setdefault(zone_at(summary, p["s_cm"]), []).append(p)
+    return {zone: {"mean_kPa": float(np.mean([p["pressure_mean_kPa"] for p in ps])),
+                   "change_from_rest_kPa": float(np.mean([p["pressure_mean_kPa"] for p in ps])
+                                                 - 2.0 * material[zone]["mu_kPa"]),
+                   "swing_kPa": float(max(p["pressure_range_kPa"] for p in ps)),
+                   "probes": len(ps)}
+            for zone, ps in out.items()}
+
+
+def bend_against_limbs(summary: dict) -> dict:
+    """The lumen probes' pressure swing [kPa] on the loop joining the limbs against those
+    on the straight limbs (healthy probes only, so that a zone's stiffness does not count as
+    the bend's): the mean and largest swing of each, and their ratio."""
+    _, line = _geometry(summary)
+    limb = summary["config"]["geometry"]["tube"]["limb_length_cm"]
+    parts: dict[str, list] = {"bend": [], "limbs": []}
+    for p in _lumen(summary):
+        if p.get("pressure_range_kPa") is None or zone_at(summary, p["s_cm"]) != "healthy":
+            continue
+        on_loop = limb < p["s_cm"] < line.length - limb
+        parts["bend" if on_loop else "limbs"].append(p["pressure_range_kPa"])
+    out = {k: {"mean_swing_kPa": float(np.mean(v)) if v else None,
+               "max_swing_kPa": float(max(v)) if v else None, "probes": len(v)}
+           for k, v in parts.items()}
+    b, lb = out["bend"]["mean_swing_kPa"], out["limbs"]["mean_swing_kPa"]
+    out["ratio"] = b / lb if b is not None and lb else None
+    return out
