@@ -26,14 +26,14 @@ one g_sac. Any window: ``python -m parallel_gut.bench.mef --window-s
 from __future__ import annotations
 
 import argparse
-import shutil
-import tempfile
+import json
 from pathlib import Path
 
 import numpy as np
 
 from parallel_gut import config, simulation
 from parallel_gut.bench.common import prepare, pyplot, save
+from parallel_gut.post import analysis
 
 SCENES = ("mesentery", "hernia-severe")
 G_SAC_1_S = (1.0, 3.0, 10.0)
@@ -60,19 +60,14 @@ def run(out_dir, comm, quick: bool = False, window_s: float | None = None,
     if warmup_s is not None:
         extra.append(f"warmup.duration_s={warmup_s}")
     out = prepare(out_dir, comm)
-    scratch = Path(comm.bcast(tempfile.mkdtemp(prefix="mef-") if comm.rank == 0 else None))
-    try:
-        rows = []
-        for scene in scenes:
-            base = config.load(scene, extra)
-            start = base.warmup.duration_s
-            end = start + window_s if window_s is not None else base.time.end_time_s
-            sets = extra + [f"time.end_time_s={end}"]
-            rows += _scene_rows(scene, sets, g_sac, deformed_conduction, scratch, comm)
-    finally:
-        comm.barrier()
-        if comm.rank == 0:
-            shutil.rmtree(scratch, ignore_errors=True)
+    work = out / "mef-runs"          # a complete run there is reused: a bench resumes
+    rows = []
+    for scene in scenes:
+        base = config.load(scene, extra)
+        start = base.warmup.duration_s
+        end = start + window_s if window_s is not None else base.time.end_time_s
+        sets = extra + [f"time.end_time_s={end}"]
+        rows += _scene_rows(scene, sets, g_sac, deformed_conduction, work, comm)
     data = {"settings": extra, "window_s": window_s, "g_sac_1_s": list(g_sac),
             "deformed_conduction": deformed_conduction, "quick": quick, "rows": rows}
     return save(out, "mef", data, comm, _figure(rows))
@@ -85,18 +80,24 @@ def _mef_sets(g: float | None, deformed: bool) -> list[str]:
             f"ep.mef.deformed_conduction={'true' if deformed else 'false'}"]
 
 
-def _scene_rows(scene: str, sets, g_sac, deformed: bool, scratch: Path, comm) -> list[dict]:
+def _scene_rows(scene: str, sets, g_sac, deformed: bool, work: Path, comm) -> list[dict]:
     """The scene without feedback, then with it at each g_sac: one row each."""
     rows, reference, potential_off = [], None, None
     for g in (None, *g_sac):
         name = f"{scene}-{'off' if g is None else f'g{g:g}'}"
         cfg = config.load(scene, [*sets, *_mef_sets(g, deformed)])
-        summary = simulation.run_scene(cfg, scratch / name, comm)
+        folder = work / name
+        if (folder / "summary.json").exists():
+            summary = json.loads((folder / "summary.json").read_text())
+        else:
+            summary = simulation.run_scene(cfg, folder, comm)
         row = _measures(scene, g, summary)
+        row["periods"] = comm.bcast(_periods(folder, cfg.ep.activation_threshold)
+                                    if comm.rank == 0 else None)
         if reference is None:
             reference = row
         row["change"] = _changes(row, reference)
-        potential = _probe_potentials(scratch / name) if comm.rank == 0 else None
+        potential = _probe_potentials(folder)[1] if comm.rank == 0 else None
         potential_off = potential if potential_off is None else potential_off
         row["change"]["smc_potential_max"] = comm.bcast(
             float(np.max(np.abs(potential - potential_off))) if comm.rank == 0 else None)
@@ -119,11 +120,26 @@ def _scene_rows(scene: str, sets, g_sac, deformed: bool, scratch: Path, comm) ->
     return rows
 
 
-def _probe_potentials(folder: Path) -> np.ndarray:
-    """The SMC potential columns of a run's probes.csv, one row per output time."""
+def _probe_potentials(folder: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """(probe names, SMC potential columns, output times [s]) of a run's probes.csv."""
     header = (folder / "probes.csv").open().readline().strip().split(",")
     rows = np.loadtxt(folder / "probes.csv", delimiter=",", skiprows=1, ndmin=2)
-    return rows[:, [i for i, h in enumerate(header) if h.endswith(".smc_potential")]]
+    cols = [i for i, h in enumerate(header) if h.endswith(".smc_potential")]
+    return [header[i].rsplit(".", 1)[0] for i in cols], rows[:, cols], rows[:, 0]
+
+
+def _periods(folder: Path, threshold: float) -> dict:
+    """Each probe's mean interval between upward crossings of the activation threshold
+    over the window [s], None where fewer than two crossings fall in it. Every crossing
+    counts (summary.json's ``period_s`` drops the first as a transient; after the EP-alone
+    warm-up the window starts on settled waves, and a 35 s window of 10 s waves has too few
+    crossings left)."""
+    names, potential, t = _probe_potentials(folder)
+    out = {}
+    for name, u in zip(names, potential.T):
+        period = analysis.mean_period(t, u, threshold, skip=0)
+        out[name] = period if np.isfinite(period) else None
+    return out
 
 
 def _past_strangulation_s() -> float:
@@ -140,7 +156,6 @@ def _measures(scene: str, g, summary: dict) -> dict:
     past = min(lumen, key=lambda p: p["s_cm"]) if lumen else None
     wall = lambda phase: phases.get(phase, {}).get("wall_s", 0.0)  # noqa: E731
     return {"scene": scene, "g_sac_1_s": 0.0 if g is None else g, "mef": g is not None,
-            "periods": {p["name"]: p["period_s"] for p in results["probes"]},
             "activation_delay_s": results.get("activation_delay_s"),
             "past_strangulation_probe": past["name"] if past else None,
             "past_strangulation_s": past["first_activation_s"] if past else None,
@@ -161,19 +176,20 @@ def _changes(row: dict, reference: dict) -> dict:
 
 def _figure(rows: list[dict]):
     plt = pyplot()
-    fig, axes = plt.subplots(1, 4, figsize=(15, 3.6))
-    keys = ("activation_delay_s", "past_strangulation_s", "smc_potential_max")
+    fig, axes = plt.subplots(1, 5, figsize=(19, 3.6))
+    keys = ("period_s", "activation_delay_s", "past_strangulation_s", "smc_potential_max")
     for scene in dict.fromkeys(r["scene"] for r in rows):
         mine = [r for r in rows if r["scene"] == scene]
         g = [r["g_sac_1_s"] for r in mine]
         for ax, key in zip(axes, keys):
             ax.plot(g, [np.nan if r["change"][key] is None else r["change"][key] for r in mine],
                     "o-", label=scene)
-        axes[3].plot(g, [r["wall_s"] for r in mine], "s-", label=scene)
-    axes[0].set(xlabel="g_sac [1/s] (0: off)", ylabel="change of the wave delay [s]")
-    axes[1].set(xlabel="g_sac [1/s]", ylabel="change of the activation past\nthe strangulation [s]")
-    axes[2].set(xlabel="g_sac [1/s]", ylabel="max change of u_s at the probes [-]")
-    axes[3].set(xlabel="g_sac [1/s]", ylabel="wall time [s]")
+        axes[4].plot(g, [r["wall_s"] for r in mine], "s-", label=scene)
+    axes[0].set(xlabel="g_sac [1/s] (0: off)", ylabel="change of the period [s]")
+    axes[1].set(xlabel="g_sac [1/s]", ylabel="change of the wave delay [s]")
+    axes[2].set(xlabel="g_sac [1/s]", ylabel="change of the activation past\nthe strangulation [s]")
+    axes[3].set(xlabel="g_sac [1/s]", ylabel="max change of u_s at the probes [-]")
+    axes[4].set(xlabel="g_sac [1/s]", ylabel="wall time [s]")
     axes[0].legend()
     fig.suptitle("mechano-electric feedback (stretch-activated current, fibre l)")
     fig.tight_layout()
