@@ -173,8 +173,8 @@ class PartnerTangent:
     contact point's couplings to its ``envelope_nodes`` nearest partner-surface nodes
     (:func:`envelope_coupling`), so that the pairings met as the walls slide are already in
     it. Why: each later merge replaces the matrix storage, and the resident memory grew by
-    about one copy of the Jacobian's storage at each (docs/stability.md); explicit zeros
-    cost a few per cent of the Jacobian's nonzeros instead."""
+    about one copy of the Jacobian's storage at each (docs/stability.md); the explicit
+    zeros cost their memory once instead, before the first contact."""
 
     def __init__(self, surface, stiffness, partner, numbering, timer, envelope_nodes: int = 0):
         self.surface, self.stiffness, self.partner, self.timer = (surface, stiffness, partner,
