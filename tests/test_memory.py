@@ -16,6 +16,8 @@ from parallel_gut.mesh.blocks import BOTTOM, FOUNDATION, SIDES, TOP, UPPER, two_
 from parallel_gut.recorder import memory_after_first_contact, resident_mib
 
 GAP, DELTA = 0.05, 0.1
+#: the envelope measured on the paper window (docs/stability.md)
+ENVELOPE_NODES = 24
 
 
 def _live_petsc_objects() -> int:
@@ -72,13 +74,13 @@ def test_the_pattern_envelope_spares_the_merges_of_a_sliding_contact():
     """Two pressed blocks whose upper top is moved sideways in five steps of 0.04 (about a
     third of a facet): the pairings move to partner nodes outside the Jacobian's pattern.
     Without the envelope (pattern_envelope_nodes = 0) the tangent merges a new pattern at
-    more than one step; with the default envelope the pattern is grown once, before the
+    more than one step; with an envelope of 24 nodes the pattern is grown once, before the
     first tangent, and no step merges. The displacements agree to the Newton tolerance:
     the envelope adds explicit zeros only."""
     comm = MPI.COMM_WORLD
     mesh, ct, ft = two_blocks_mesh(comm, 3, (8, 8, 2), (9, 7, 2), gap=GAP, height=1.0)
     runs = {}
-    for nodes in (0, ContactConfig().pattern_envelope_nodes):
+    for nodes in (0, ENVELOPE_NODES):
         shift = fem.Constant(mesh, PETSc.ScalarType(0.0))
         bcs = [(BOTTOM, 0, 0.0), (BOTTOM, 1, 0.0), (BOTTOM, 2, 0.0), (TOP, 0, shift),
                (TOP, 1, 0.0), (TOP, 2, -DELTA)]

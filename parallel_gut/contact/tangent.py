@@ -259,7 +259,10 @@ class PartnerTangent:
             M.zeroEntries()
             fem.petsc.assemble_matrix(M, self._forms[key])
             M.assemble()
-            if self.envelope_nodes and A.handle not in self._enveloped:
+            # collective: a handle is an address, and a matrix made after another was freed
+            # may reuse it on one rank only; the envelope goes in where any rank sees a new one
+            if self.envelope_nodes and self.surface.comm.allreduce(
+                    A.handle not in self._enveloped, op=MPI.LOR):
                 self._add_envelope(A, M)
             P = self._matrix(A.getSizes(), A.getOwnershipRange()[0], True)
             C = self._products.get(key)
