@@ -38,6 +38,16 @@ def zone_intervals(zones, line: Centreline) -> list[tuple[str, float, float]]:
     return out
 
 
+def zone_of_s(zones, line: Centreline, s: np.ndarray) -> np.ndarray:
+    """Zone id of arc lengths ``s`` on ``line`` from the configured ``zones`` (later zones
+    win; a zone's ends belong to it within ``ZONE_END_TOLERANCE_CM``)."""
+    zone = np.full(np.shape(s), ZONE_ID["healthy"], dtype=np.int32)
+    tol = ZONE_END_TOLERANCE_CM
+    for kind, s0, s1 in zone_intervals(zones, line):
+        zone[(s >= s0 - tol) & (s <= s1 + tol)] = ZONE_ID[kind]
+    return zone
+
+
 @dataclass
 class Domain:
     """A tagged mesh and the centreline that goes with it."""
@@ -57,11 +67,7 @@ class Domain:
         ends belong to it within ``ZONE_END_TOLERANCE_CM``: the mesh has node layers on them,
         whose coordinates (and so s) differ in the last bits with the partition, and a node's
         zone (its contractility, a tie) must not."""
-        zone = np.full(np.shape(s), ZONE_ID["healthy"], dtype=np.int32)
-        tol = ZONE_END_TOLERANCE_CM
-        for kind, s0, s1 in zone_intervals(self.config.zones, self.centreline):
-            zone[(s >= s0 - tol) & (s <= s1 + tol)] = ZONE_ID[kind]
-        return zone
+        return zone_of_s(self.config.zones, self.centreline, s)
 
     def zone_of_points(self, X: np.ndarray) -> np.ndarray:
         """Zone ids of reference points ``X`` (N, 3), by the arc length of their foot point."""

@@ -37,7 +37,7 @@ import numpy as np
 from parallel_gut import compat
 from parallel_gut.config import GeometryConfig
 from parallel_gut.mesh import centreline as cl
-from parallel_gut.mesh.domain import Domain
+from parallel_gut.mesh.domain import zone_of_s
 from parallel_gut.mesh.tags import CONTACT_1, CONTACT_2, END_DISTAL, END_PROXIMAL, LUMEN, OUTER
 
 # Kuhn's split of the unit brick (corner 4 di + 2 dj + dk) into six tetrahedra around its
@@ -121,7 +121,7 @@ def layered_u_tube(cfg: GeometryConfig, line: cl.Centreline, breaks: np.ndarray,
     imap = mesh.topology.index_map(tdim)
     all_cells = np.arange(imap.size_local + imap.num_ghosts, dtype=np.int32)
     s_mid = line.locate(dmesh.compute_midpoints(mesh, tdim, all_cells))["s"]
-    zones = Domain(mesh, None, None, line, cfg.kind, cfg).zone_of_s(s_mid)
+    zones = zone_of_s(cfg.zones, line, s_mid)
     cell_tags = dmesh.meshtags(mesh, tdim, all_cells, zones.astype(np.int32))
 
     mesh.topology.create_connectivity(tdim - 1, tdim)

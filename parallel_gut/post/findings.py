@@ -13,7 +13,8 @@ import numpy as np
 
 from parallel_gut.config import GeometryConfig
 from parallel_gut.config.loading import from_dict
-from parallel_gut.mesh.domain import zone_intervals
+from parallel_gut.mesh.domain import zone_of_s
+from parallel_gut.mesh.tags import ZONE_ID
 from parallel_gut.mesh.u_tube import tube_centreline
 
 
@@ -31,13 +32,15 @@ def _geometry(summary: dict):
 
 def zone_at(summary: dict, s: float) -> str:
     """The tissue zone at arc length ``s`` [cm], placed as the mesh places it (zones along a
-    limb by the centreline; later zones win)."""
+    limb by the centreline; later zones win: :func:`parallel_gut.mesh.domain.zone_of_s`)."""
+    return _zones_at(summary, [s])[0]
+
+
+def _zones_at(summary: dict, s) -> list[str]:
+    """The tissue zones at the arc lengths ``s`` [cm] (one geometry rebuilt for all)."""
     geometry, line = _geometry(summary)
-    zone = "healthy"
-    for kind, s0, s1 in zone_intervals(geometry.zones, line):
-        if s0 <= s <= s1:
-            zone = kind
-    return zone
+    kinds = {i: kind for kind, i in ZONE_ID.items()}
+    return [kinds[int(z)] for z in zone_of_s(geometry.zones, line, np.asarray(s, float))]
 
 
 def wave_arrival(summary: dict) -> dict:
@@ -58,9 +61,9 @@ def manometry_by_zone(summary: dict) -> dict:
     the zone's rest level 2 mu [kPa], and the largest swing (max - min) [kPa]."""
     material = summary["config"]["mechanics"]["material"]
     out: dict[str, list] = {}
-    for p in _lumen(summary):
-        if p.get("pressure_mean_kPa") is not None:
-            out.setdefault(zone_at(summary, p["s_cm"]), []).append(p)
+    lumen = [p for p in _lumen(summary) if p.get("pressure_mean_kPa") is not None]
+    for p, zone in zip(lumen, _zones_at(summary, [p["s_cm"] for p in lumen])):
+        out.setdefault(zone, []).append(p)
     return {zone: {"mean_kPa": float(np.mean([p["pressure_mean_kPa"] for p in ps])),
                    "change_from_rest_kPa": float(np.mean([p["pressure_mean_kPa"] for p in ps])
                                                  - 2.0 * material[zone]["mu_kPa"]),
@@ -76,8 +79,9 @@ def bend_against_limbs(summary: dict) -> dict:
     _, line = _geometry(summary)
     limb = summary["config"]["geometry"]["tube"]["limb_length_cm"]
     parts: dict[str, list] = {"bend": [], "limbs": []}
-    for p in _lumen(summary):
-        if p.get("pressure_range_kPa") is None or zone_at(summary, p["s_cm"]) != "healthy":
+    lumen = [p for p in _lumen(summary) if p.get("pressure_range_kPa") is not None]
+    for p, zone in zip(lumen, _zones_at(summary, [p["s_cm"] for p in lumen])):
+        if zone != "healthy":
             continue
         on_loop = limb < p["s_cm"] < line.length - limb
         parts["bend" if on_loop else "limbs"].append(p["pressure_range_kPa"])
