@@ -125,7 +125,7 @@ def _parser() -> argparse.ArgumentParser:
     results = sub.add_parser("results", help="run the five paper scenes and write their "
                                              "comparison page")
     results.add_argument("--out", default=None, help="Markdown file to write (default: "
-                         "docs/results.md for the medium preset, else docs/results-PRESET.md); "
+                         "docs/results.md for the paper preset, else docs/results-PRESET.md); "
                          "a page of another preset is never replaced")
     results.add_argument("--runs", default="results", help="where the scene runs live")
     results.add_argument("--preset", default="coarse",
@@ -280,11 +280,11 @@ def _report(args, comm) -> int:
 
 
 def results_page(preset: str) -> Path:
-    """The page ``results`` writes without ``--out``: docs/results.md for the medium preset
-    (the page the docs cite), docs/results-PRESET.md for every other (docs/results-coarse.md
-    for the default)."""
+    """The page ``results`` writes without ``--out``: docs/results.md for the paper preset
+    (the paper's experiments over the paper's window: the page the docs cite),
+    docs/results-PRESET.md for every other (docs/results-coarse.md for the default)."""
     preset = preset or "coarse"
-    return Path("docs/results.md" if preset == "medium" else f"docs/results-{preset}.md")
+    return Path("docs/results.md" if preset == "paper" else f"docs/results-{preset}.md")
 
 
 def _page_conflict(page: Path, preset: str) -> str | None:

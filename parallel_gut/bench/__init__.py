@@ -56,6 +56,8 @@ BENCHMARKS = {
                          "against the default on the coarse mesentery window"),
     "mef": ("mef", {}, "mechano-electric feedback: healthy and severe-hernia scenes with the "
             "stretch-activated current off and on over g_sac (period, delay, cost)"),
+    "ablation": ("ablation", {}, "the pathologies' added mechanisms (ring, abdominal "
+                 "springs, zero contractility, tie) off one at a time over the paper window"),
 }
 
 

@@ -1,8 +1,10 @@
 """The paper's findings as measured figures of a stored run: where the wave arrives, the
-manometry per zone against its rest level, and the pressure at the bend against the limbs.
+manometry per zone against its rest level, the pressure at the bend against the limbs, |u|
+at a probe and how the band's facing walls move.
 
-All read ``summary.json`` alone (``results.probes``: each lumen probe's arc length s, first
-activation, mean and range of the paper's pressure p + 2 mu J_a over the coupled outputs).
+All but the last two read ``summary.json`` alone (``results.probes``: each lumen probe's
+arc length s, first activation, mean and range of the paper's pressure p + 2 mu J_a over
+the coupled outputs); the last two read probes.csv too.
 The paper's pressure at rest is 2 mu of the probe's zone (p = 0 and J_a = 1 in the unloaded,
 unactivated wall, docs/model.md), so a zone's mean minus 2 mu is what the wall's motion adds
 to it: the level a manometry catheter would read against the resting tube.
@@ -16,6 +18,7 @@ from parallel_gut.config.loading import from_dict
 from parallel_gut.mesh.domain import zone_of_s
 from parallel_gut.mesh.tags import ZONE_ID
 from parallel_gut.mesh.u_tube import tube_centreline
+from parallel_gut.post import report
 
 
 def _lumen(summary: dict) -> list[dict]:
@@ -91,3 +94,43 @@ def bend_against_limbs(summary: dict) -> dict:
     b, lb = out["bend"]["mean_swing_kPa"], out["limbs"]["mean_swing_kPa"]
     out["ratio"] = b / lb if b is not None and lb else None
     return out
+
+
+def _probe_series(run: dict, probe: str, quantity: str):
+    """A probe's column of probes.csv over the rows it was sampled at (None if absent);
+    ``run`` as :func:`parallel_gut.post.report.read_run` reads it."""
+    cols = run["columns"]
+    name = f"{probe}.{quantity}"
+    if name not in cols:
+        return None
+    return report.sampled(run, [cols.index(name)])[1][:, 0]
+
+
+def probe_amplitude(run: dict, probe: str) -> float:
+    """Peak |u| at a probe over the window [cm] (NaN if the run has no such probe)."""
+    comps = [_probe_series(run, probe, f"u_{c}") for c in "xyz"]
+    if any(c is None for c in comps):
+        return float("nan")
+    return float(np.max(np.linalg.norm(np.stack(comps, axis=1), axis=1)))
+
+
+def facing_motion(run: dict) -> dict:
+    """How the facing-wall probes of the band (facing_A, facing_B: material points of the two
+    walls, at the same height) move against each other over the window [cm]: the range
+    (max - min) of their distance, of its part across the walls (along the rest direction
+    A -> B), and the largest sliding between two outputs along the walls. A range, not the
+    largest change from the first output: that one depends on where in a wave the window
+    starts."""
+    probes = {p["name"]: np.array(p["point_cm"]) for p in run["summary"]["results"]["probes"]}
+    if not {"facing_A", "facing_B"} <= set(probes):
+        return {"distance": float("nan"), "across": float("nan"), "along": float("nan")}
+    pos = {n: probes[n] + np.stack([_probe_series(run, n, f"u_{c}") for c in "xyz"], axis=1)
+           for n in ("facing_A", "facing_B")}
+    rel = pos["facing_B"] - pos["facing_A"]
+    rest = probes["facing_B"] - probes["facing_A"]
+    rest = rest / np.linalg.norm(rest)
+    across = rel @ rest
+    along = rel - np.outer(across, rest)     # the sliding offset, a vector in the walls
+    slide = np.max(np.linalg.norm(along[:, None, :] - along[None, :, :], axis=2))
+    return {"distance": float(np.ptp(np.linalg.norm(rel, axis=1))),
+            "across": float(np.ptp(across)), "along": float(slide)}

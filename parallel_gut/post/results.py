@@ -20,49 +20,6 @@ from parallel_gut.post import findings, report
 SCENES = ("unconfined", "mesentery", "hernia-moderate", "hernia-severe", "adhesion")
 
 
-def _probe_series(run: dict, probe: str, quantity: str):
-    cols = run["columns"]
-    name = f"{probe}.{quantity}"
-    if name not in cols:
-        return None
-    return report.sampled(run, [cols.index(name)])[1][:, 0]   # the rows it was sampled at
-
-
-def _amplitude(run: dict, probe: str) -> float:
-    """Peak |u| at a probe over the window [cm]."""
-    comps = [_probe_series(run, probe, f"u_{c}") for c in "xyz"]
-    if any(c is None for c in comps):
-        return float("nan")
-    return float(np.max(np.linalg.norm(np.stack(comps, axis=1), axis=1)))
-
-
-def _facing_motion(run: dict) -> dict:
-    """How the facing-wall probes of the band (facing_A, facing_B: material points of the two
-    walls, at the same height) move against each other over the window [cm]: the range
-    (max - min) of their distance, of its part across the walls (along the rest direction
-    A -> B), and the largest sliding between two outputs along the walls. A range, not the
-    largest change from the first output: that one depends on where in a wave the window
-    starts."""
-    probes = {p["name"]: np.array(p["point_cm"]) for p in run["summary"]["results"]["probes"]}
-    if not {"facing_A", "facing_B"} <= set(probes):
-        return {"distance": float("nan"), "across": float("nan"), "along": float("nan")}
-    pos = {n: probes[n] + np.stack([_probe_series(run, n, f"u_{c}") for c in "xyz"], axis=1)
-           for n in ("facing_A", "facing_B")}
-    rel = pos["facing_B"] - pos["facing_A"]
-    rest = probes["facing_B"] - probes["facing_A"]
-    rest = rest / np.linalg.norm(rest)
-    across = rel @ rest
-    along = rel - np.outer(across, rest)     # the sliding offset, a vector in the walls
-    slide = np.max(np.linalg.norm(along[:, None, :] - along[None, :, :], axis=2))
-    return {"distance": float(np.ptp(np.linalg.norm(rel, axis=1))),
-            "across": float(np.ptp(across)), "along": float(slide)}
-
-
-def _facing_variation(run: dict) -> float:
-    """Range of the distance between the facing-wall probes in the band [cm]."""
-    return _facing_motion(run)["distance"]
-
-
 def _contact_outputs(run: dict) -> int:
     history = run["summary"]["results"].get("mechanics", {}).get("history", [])
     return sum(1 for h in history if h.get("active_contact_points", 0) > 0)
@@ -157,12 +114,12 @@ def _table(runs: dict, runs_dir: Path, page: Path, preset: str) -> list[str]:
     for n in SCENES:
         r = res[n]
         lines.append(f"| {n} | {_fmt(r.get('peak_displacement_cm'))} | "
-                     f"{_fmt(_amplitude(runs[n], 'paper_1'))} / "
-                     f"{_fmt(_amplitude(runs[n], 'paper_2'))} | "
+                     f"{_fmt(findings.probe_amplitude(runs[n], 'paper_1'))} / "
+                     f"{_fmt(findings.probe_amplitude(runs[n], 'paper_2'))} | "
                      f"{_fmt(r.get('smallest_gap_cm'))} | {_contact_outputs(runs[n])} | "
                      f"{_fmt(r.get('peak_contact_pressure_kPa'))} | "
                      f"{_fmt_delay(r.get('activation_delay_s'))} | "
-                     f"{_fmt(_facing_variation(runs[n]))} |")
+                     f"{_fmt(findings.facing_motion(runs[n])['distance'])} |")
     lines += ["", "Per zone (summary.json `results.zones`; contact: share of the coupled outputs "
               "with contact pressure in the zone):", "",
               "| scene | zone | " + " | ".join(h for _, h in report.ZONE_KEYS) + " |",
@@ -259,7 +216,9 @@ def _findings(runs: dict) -> list[str]:
     delay = {n: res[n].get("activation_delay_s") for n in SCENES}
     cfg = runs["mesentery"]["summary"]["config"]
     ratio = peak["mesentery"] / peak["unconfined"] if peak["unconfined"] else float("nan")
-    band, healthy = _facing_motion(runs["adhesion"]), _facing_motion(runs["mesentery"])
+    band = findings.facing_motion(runs["adhesion"])
+    healthy = findings.facing_motion(runs["mesentery"])
+    amp = findings.probe_amplitude
     return [
         "", "## Findings", "", "| the paper | this model |", "|---|---|",
         f"| Robin springs (mesentery) reduce the displacement: 1.517 cm unconfined, about "
@@ -280,12 +239,12 @@ def _findings(runs: dict) -> list[str]:
         f"{_fmt_delay(delay['hernia-severe'])} (healthy {_fmt(delay['mesentery'])} s); "
         f"{_arrival(runs['hernia-severe'])} (healthy tube: {_arrival(runs['mesentery'])}) |",
         "| severe hernia: much smaller displacement in the pre-strangulation zone (probe "
-        f"(0, -17, 19.4)) | \\|u\\| at paper_1: {_fmt(_amplitude(runs['mesentery'], 'paper_1'))} "
-        f"healthy, {_fmt(_amplitude(runs['hernia-moderate'], 'paper_1'))} moderate, "
-        f"{_fmt(_amplitude(runs['hernia-severe'], 'paper_1'))} severe (cm); at paper_2: "
-        f"{_fmt(_amplitude(runs['mesentery'], 'paper_2'))}, "
-        f"{_fmt(_amplitude(runs['hernia-moderate'], 'paper_2'))}, "
-        f"{_fmt(_amplitude(runs['hernia-severe'], 'paper_2'))} |",
+        f"(0, -17, 19.4)) | \\|u\\| at paper_1: {_fmt(amp(runs['mesentery'], 'paper_1'))} "
+        f"healthy, {_fmt(amp(runs['hernia-moderate'], 'paper_1'))} moderate, "
+        f"{_fmt(amp(runs['hernia-severe'], 'paper_1'))} severe (cm); at paper_2: "
+        f"{_fmt(amp(runs['mesentery'], 'paper_2'))}, "
+        f"{_fmt(amp(runs['hernia-moderate'], 'paper_2'))}, "
+        f"{_fmt(amp(runs['hernia-severe'], 'paper_2'))} |",
         "| adhesion: the manometry in the band shows a slight constant pressure instead of "
         "contraction waves | " + _manometry(runs["adhesion"]) + "; swing (max - min) at the "
         "band's probes " + _swings(runs, ("facing_A", "s3.61")) + " |",
