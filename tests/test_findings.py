@@ -68,3 +68,35 @@ def test_the_bend_is_the_loop_between_the_limbs():
     assert (b["bend"]["probes"], b["limbs"]["probes"]) == (2, 2)
     assert b["bend"]["mean_swing_kPa"] == pytest.approx(2.5)
     assert b["ratio"] == pytest.approx(2.5 / 0.75)
+
+
+def test_each_ablation_variant_switches_off_one_mechanism_of_its_scene():
+    """bench ablation's variants, loaded as the bench loads them: the first is the scene as it
+    is, and every other differs from it in the mechanism its label names, in the direction
+    named (a misspelt or dropped key would leave the scene unchanged)."""
+    from dataclasses import asdict
+
+    from parallel_gut.bench import ablation
+    from parallel_gut.config import load
+
+    def flat(d, prefix=""):
+        out = {}
+        for k, v in d.items():
+            out.update(flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k: v})
+        return out
+
+    expected = {  # label -> {key: value in the variant}
+        "ring off": {"mechanics.constriction.enabled": False},
+        "ring and abdominal springs off": {"mechanics.constriction.enabled": False},
+        "abdominal springs off": {"mechanics.constriction.abdomen_eta_kPa_cm": 0.0},
+        "strangulation contracts": {"mechanics.material.strangulation.contractility": 1.0},
+        "tie off": {"contact.tie_zone": ""},
+        "band contracts": {"mechanics.material.adhesion.contractility": 1.0}}
+    for scene, variants in ablation.VARIANTS.items():
+        (first, none), *others = variants
+        assert first == "as the scene" and none == []
+        base = flat(asdict(load(scene, ablation.SETTINGS)))
+        for label, sets in others:
+            changed = flat(asdict(load(scene, [*ablation.SETTINGS, *sets])))
+            diff = {k: v for k, v in changed.items() if base[k] != v}
+            assert diff == expected[label], (scene, label, diff)
