@@ -9,6 +9,7 @@ lives with the benchmarks: it runs the model; post/ only reads what the runs wro
 """
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from mpi4py import MPI
@@ -47,4 +48,16 @@ def write(out_file: str | Path, runs_dir: str | Path, comm=MPI.COMM_WORLD,
     run_missing(runs_dir, comm, preset)
     if comm.rank != 0:
         return Path(out_file)
-    return write_page(out_file, runs_dir, preset)
+    return write_page(out_file, runs_dir, preset, ablation=_ablation(preset))
+
+
+#: ``bench ablation``'s committed runs (over the paper window)
+ABLATION = Path("docs/bench/ablation.json")
+
+
+def _ablation(preset: str) -> Path | None:
+    """The committed ablation if it was run at ``preset`` (its table goes on that page)."""
+    if not ABLATION.exists():
+        return None
+    settings = json.loads(ABLATION.read_text()).get("settings", [])
+    return ABLATION if f"scene.preset={preset}" in settings else None

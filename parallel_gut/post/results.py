@@ -58,16 +58,20 @@ def stored_run(summary_file: Path) -> tuple[str, bool]:
     return preset, not (summary.get("interrupted") or summary.get("failed"))
 
 
-def write_page(out_file: str | Path, runs_dir: str | Path, preset: str = "") -> Path:
+def write_page(out_file: str | Path, runs_dir: str | Path, preset: str = "",
+               ablation: Path | None = None) -> Path:
     """Write the page ``out_file`` (and its figures page ``<stem>-figures.md``) from the
     complete runs of :data:`SCENES` in ``runs_dir``, made at ``preset`` ("" or "coarse":
-    the default resolution). One process (rank 0)."""
+    the default resolution), with the table of ``bench ablation``'s JSON ``ablation`` if
+    given. One process (rank 0)."""
     runs_dir, out_file = Path(runs_dir), Path(out_file)
     preset = "" if preset == "coarse" else preset
     page = report.write([runs_dir / n for n in SCENES],
                         out_file.with_name(out_file.stem + "-figures.md"))
     runs = {n: report.read_run(runs_dir / n) for n in SCENES}
     lines = _table(runs, runs_dir, page, preset or "coarse") + _findings(runs)
+    if ablation is not None:
+        lines += ablation_table(json.loads(Path(ablation).read_text()), ablation)
     out_file.write_text("\n".join(lines) + "\n")
     return out_file
 
@@ -280,3 +284,36 @@ def _differences(runs: dict) -> str:
         "manometry figures are compared with the spatiotemporal maps of the figures page only "
         "by eye. The manometry is the paper's pressure p + 2 mu J_a; its change from rest "
         "subtracts each zone's 2 mu, the level of the resting wall.")
+
+
+#: the zone each pathology's own mechanisms act in
+_OWN_ZONE = {"hernia-moderate": "strangulation", "hernia-severe": "strangulation",
+             "adhesion": "adhesion"}
+
+
+def ablation_table(data: dict, source) -> list[str]:
+    """The section of ``bench ablation``'s runs (``data``: its JSON, read from ``source``):
+    per scene and variant the findings its mechanisms act on."""
+    lines = ["", "## Each added mechanism off, one at a time", "",
+             f"`bench ablation` ({source}; settings {' '.join(data['settings'])}): each "
+             "mechanism this model adds to the paper's pathologies (docs/model.md) switched "
+             "off in the scene that has it, the rest as the scene. 'zone' is the scene's own "
+             "zone (strangulation, band); manometry as the change from the zone's rest 2 mu, "
+             "and its largest swing at a lumen probe.", "",
+             "| scene | variant | peak \\|u\\| [cm] | \\|u\\| at paper_1 / paper_2 [cm] | "
+             "zone manometry - rest [kPa] | its swing [kPa] | zone contact std/mean | "
+             "lumen silent from s [cm] | facing-wall distance range [cm] | "
+             "max penetration / h |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in data["rows"]:
+        z = r["zones"].get(_OWN_ZONE.get(r["scene"], ""), {})
+        silent = r["silent_from_cm"]
+        facing = r["facing_distance_range_cm"] if r["scene"] == "adhesion" else None
+        lines.append(
+            f"| {r['scene']} | {r['variant']} | {_fmt(r['peak_displacement_cm'])} | "
+            f"{_fmt(r['paper_1_cm'])} / {_fmt(r['paper_2_cm'])} | "
+            f"{_fmt(z.get('pressure_change_from_rest_kPa'), digits=2)} | "
+            f"{_fmt(z.get('pressure_swing_kPa'), digits=2)} | "
+            f"{_fmt(z.get('contact_pressure_variation'), digits=2)} | "
+            f"{'–' if silent is None else f'{silent:.3g}'} | {_fmt(facing)} | "
+            f"{_fmt(r['max_penetration_over_h'], digits=2)} |")
+    return lines
