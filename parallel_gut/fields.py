@@ -43,7 +43,6 @@ from dolfinx import fem
 
 from parallel_gut import compat
 from parallel_gut.config import ConfigError, ZONE_KINDS
-from parallel_gut.mechanics import kinematics as kin
 from parallel_gut.mechanics import pressure
 from parallel_gut.mesh.tags import ZONE_ID
 
@@ -103,13 +102,13 @@ class FieldSet:
             mu_of_zone[ZONE_ID[kind]] = getattr(table, kind).mu_kPa
         mu = mu_of_zone[domain.zone_of_points(self.scalar.tabulate_dof_coordinates())]
         paper = fem.Function(self.scalar, name="pressure")
-        activation, isochoric = mechanics.activation, mechanics.cfg.activation.isochoric
+        activation, law = mechanics.activation, mechanics.cfg.activation
 
         def update():
             p.interpolate(mechanics.pressure)
             gamma_l.interpolate(activation.gamma_l)
             gamma_c.interpolate(activation.gamma_c)
-            _, Ja = kin.active_strains(gamma_l.x.array, gamma_c.x.array, isochoric)
+            Ja = pressure.energy_active_volume_ratio(gamma_l.x.array, gamma_c.x.array, law)
             paper.x.array[:] = pressure.paper_pressure(p.x.array, mu, Ja)
         self._add(paper, update)
 

@@ -14,9 +14,21 @@ r"""Boundary conditions of the wall (paper Sec. 4.1-4.4): ends, mesentery, adhes
 
   r, theta, s from the centreline (:mod:`centreline`): s the arc length (s_min = 0,
   s_max = its length), r the distance from the foot point, theta the angle around the
-  tangent from +z. theta - theta0 is taken in (-pi, pi] (angles wrap; the paper's theta0 = 0
+  tangent t. theta - theta0 is taken in (-pi, pi] (angles wrap; the paper's theta0 = 0
   never needs it). R is not given in the paper: default the outer radius, so that the
   radial factor is 1 on the outer surface.
+* Where theta = 0 points (``theta_from``, :func:`azimuth`): 'z' (the default) from +z, the
+  normal of the U's plane, towards t x e_z: the same side of every cross-section, and
+  theta = pi/2 points from each limb at the other. 'x' keeps the paper's theta =
+  arctan2(y - y_c, x - x_c), theta0 = 0 along +x, in this model's coordinates. That formula
+  is written for a cross-section in the x-y plane (a tangent along z); on this U, whose
+  tangent lies in the x-y plane, it is read as the angle from e_1 = +x projected across the
+  tube, e_1 = (e_x - (e_x . t) t) / |...|, towards t x e_1. On the limbs (t = +-y)
+  that is +x itself: the side of limb A that faces limb B, the outer side of limb B. Where
+  the tangent is along x (the top of the loop; the whole top piece of a plain U; a slab)
+  +x has no direction across the tube: theta is measured from +z there, as for 'z'. Across
+  the top of the loop e_1 flips between the loop's inner and outer side, as the printed
+  formula does.
 * Adhesions (paper eq. robequA): + int eta_a (F^-T (u - u_ref)) . v dA on the outer wall
   (OUTER and the contact strips) of the cells tagged "adhesion". u_ref is the paper's
   u_ref = 0 (``adhesion_reference = 'rest'``), or the bound configuration ('bound',
@@ -74,6 +86,28 @@ def azimuthal_gaussian(theta, theta0: float, sigma: float):
     return np.where(inside, np.exp(-dtheta**2 / (2.0 * sigma**2)), 0.0)
 
 
+#: below this |e_x - (e_x . t) t| the tangent counts as along x: 'x' then measures theta
+#: from +z (module docstring). Exact zeros (straight pieces along x) and round-off of the
+#: loop's top node fall below it, so the fallback does not depend on the partition.
+DEGENERATE_REFERENCE = 1e-9
+
+
+def azimuth(radial, tangent, reference: str):
+    """theta [rad] of the unit radial directions ``radial`` (N, 3) around the unit tangents
+    ``tangent`` (N, 3): from e_1 = +z ('z') or +x projected across the tube ('x'), towards
+    t x e_1 (module docstring)."""
+    radial, tangent = np.asarray(radial, float), np.asarray(tangent, float)
+    e1 = np.zeros_like(tangent)
+    e1[:, 2] = 1.0
+    if reference == "x":
+        across = np.array([1.0, 0.0, 0.0]) - tangent[:, :1] * tangent
+        size = np.linalg.norm(across, axis=1)
+        ok = size > DEGENERATE_REFERENCE
+        e1[ok] = across[ok] / size[ok, None]
+    e2 = np.cross(tangent, e1)
+    return np.arctan2(np.einsum("ij,ij->i", radial, e2), np.einsum("ij,ij->i", radial, e1))
+
+
 def eta_formula(s, r, theta, p: RobinConfig, s_min: float, s_max: float, R: float):
     """eta(r, s) [kPa/cm] of paper eq. (eta) at arc lengths s, radii r, azimuths theta."""
     along = 1.0 + p.beta * np.abs(np.asarray(s) - s_min) / abs(s_max - s_min)
@@ -95,8 +129,10 @@ def mesentery_stiffness(domain, p: RobinConfig) -> fem.Function:
     """eta(r, s) as a P1 Function, nodal values from the centreline frame."""
     Q = compat.function_space(domain.mesh, "Lagrange", 1)
     where = domain.centreline.locate(Q.tabulate_dof_coordinates())
+    theta = where["theta"] if p.theta_from == "z" else azimuth(where["radial"],
+                                                                 where["tangent"], "x")
     eta = fem.Function(Q, name="mesentery_stiffness")
-    eta.x.array[:] = eta_formula(where["s"], where["r"], where["theta"], p, 0.0,
+    eta.x.array[:] = eta_formula(where["s"], where["r"], theta, p, 0.0,
                                  domain.centreline.length, influence_radius(domain, p))
     return eta
 

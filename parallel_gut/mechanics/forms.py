@@ -3,13 +3,18 @@ pressure mass form.
 
 For the state w = (u, p) and all (v, q):
 
-    R = d/dw [int Psi(F_e) dX - int p (J - 1) dX][v, q]     elastic energy, incompressibility
+    R = d/dw [int Psi dX - int p (J - 1) dX][v, q]          elastic energy, incompressibility
         - int zeta grad p . grad q dX                        Brezzi-Pitkaranta (P1-P1)
         + int_Gamma eta F^-T u . v dA                         mesentery (Robin) springs
         + int_adh eta_a F^-T (u - u_ref) . v dA               adhesion springs
         + int_lumen p_0 J F^-T N . v dA                       lumen follower pressure
         [+ sum of extra_terms(domain, F, u, v, ds)]           imposed pathologies
         [+ contact.residual(u, v)]                            self-contact
+
+Psi is the material's (:mod:`parallel_gut.mechanics.material`) in the configured reading
+of the active strain (``mechanics.activation.active_strain``): J_a Psi(C_e) on the elastic
+part of F = F_e F_a ('whole', the default), or Psi on the total C with only the l and c
+fibre terms on their elastic stretch ('fibres').
 
 The q-equation is the paper's times -1, which makes the Jacobian symmetric,
 [[A, -B^T], [-B, -zeta L]]. The terms are added in this order (the order fixes the
@@ -61,6 +66,17 @@ def active_strain(gamma_l, gamma_c, frame, isochoric: bool):
     """(F_a^-1, J_a) for the nodal strains (:func:`kinematics.active_strains`)."""
     gammas, Ja = kin.active_strains(gamma_l, gamma_c, isochoric)
     return kin.inverse_active_deformation_gradient(frame, gammas), Ja
+
+
+def strain_energy(material, cfg: MechanicsConfig, F, activation, fibres):
+    """Psi [kPa] (without the pressure term) in the configured reading of the active strain
+    (module docstring) for the strains of ``activation``."""
+    if cfg.activation.active_strain == "fibres":
+        return material.fibrewise_strain_energy(F, activation.gamma_l, activation.gamma_c,
+                                                fibres)
+    Fa_inv, Ja = active_strain(activation.gamma_l, activation.gamma_c, fibres.frame,
+                               cfg.activation.isochoric)
+    return material.strain_energy(F, Fa_inv, Ja, fibres)
 
 
 def elastic_residual(psi, p, J, state, test, dx):
@@ -135,9 +151,7 @@ def build(domain, cfg: MechanicsConfig, state, activation, fibres, material,
     v, q = ufl.split(test)
     F = kin.deformation_gradient(u)
     J = kin.volume_ratio(F)
-    Fa_inv, Ja = active_strain(activation.gamma_l, activation.gamma_c, fibres.frame,
-                               cfg.activation.isochoric)
-    psi = material.strain_energy(F, Fa_inv, Ja, fibres)
+    psi = strain_energy(material, cfg, F, activation, fibres)
 
     R = elastic_residual(psi, p, J, state, test, dx)
     zeta = stabilisation_coefficient(cfg, mesh, material.mu)

@@ -10,6 +10,10 @@ Reference configuration Omega_0 with coordinates X [cm], displacement u(X) [cm]:
     F_e = F F_a^-1,   C_e = F_a^-T C F_a^-1
     I1 = tr C_e,      I4(a) = a . C_e a  (a a unit reference fibre direction)
 
+Fibre-wise reading (``mechanics.activation.active_strain = 'fibres'``, material.py): the
+energy sees the total C, and only a fibre a_j of the frame (l or c) its elastic stretch
+I4_e(a_j) = a_j . C_e a_j = I4(a_j) / (1 + gamma_j)^2 (a_j is an eigenvector of F_a).
+
 ``l, c, n`` are an orthonormal frame (longitudinal, circumferential, radial), so F_a is
 diagonal in it and its inverse is explicit: F_a^-1 = I + sum_j (1/(1+gamma_j) - 1) a_j(x)a_j.
 Using that formula instead of ``ufl.inv`` keeps the forms small.
@@ -64,6 +68,17 @@ def elastic_right_cauchy_green(F, Fa_inv):
     """C_e = F_a^-T C F_a^-1 = F_e^T F_e."""
     Fe = elastic_deformation_gradient(F, Fa_inv)
     return Fe.T * Fe
+
+
+def right_cauchy_green(F):
+    """C = F^T F."""
+    return F.T * F
+
+
+def elastic_fibre_invariant(C, a, gamma):
+    """I4_e(a) = I4(a) / (1 + gamma)^2: the squared elastic stretch of a fibre a of the
+    frame with active strain ``gamma`` along it (= a . C_e a, without forming C_e)."""
+    return fourth_invariant(C, a) / (1.0 + gamma)**2
 
 
 def first_invariant(C):

@@ -67,8 +67,14 @@ class RobinConfig:
                           "s_min| [-]", min=-1.0, max=100.0)
     gamma: float = setting(0.2, "radial decay exp(-gamma (r - R)/R) [-]", min=-10.0, max=100.0)
     theta0_rad: float = setting(0.0, "preferred azimuth theta0 [rad]; theta is measured around "
-                                "the centreline tangent from +z (the normal of the U's plane)",
+                                "the centreline tangent from the direction theta_from names",
                                 min=-10.0, max=10.0)
+    theta_from: str = setting("z", "where theta = 0 points: 'z' (+z, the normal of the U's "
+                              "plane: the same side of both limbs) or 'x' (+x projected across the "
+                              "tube, the paper's theta = arctan2(y - y_c, x - x_c) with theta0 "
+                              "= 0 along +x: limb A's facing side, limb B's outer side; +z "
+                              "where the tangent is along x; docs/model.md)",
+                              choices=("z", "x"))
     R_cm: float = setting(0.0, "mean radius of influence R [cm]; <= 0: the tube's outer radius "
                           "(half the width for a slab); the paper gives no value", min=-100.0,
                           max=100.0)
@@ -110,6 +116,11 @@ class ActivationConfig:
                               "stress-free); false: gamma_n = 0, F_a = I + gamma_l l(x)l + "
                               "gamma_c c(x)c as in docs/model.md, and the wall resists the "
                               "contraction's volume change")
+    active_strain: str = setting("whole", "what F_a acts on: 'whole' (the whole energy on F_e "
+                                 "= F F_a^-1: J_a Psi(C_e)) or 'fibres' (Psi on the total C, "
+                                 "only the l and c fibre terms on their elastic stretch I4 / (1 "
+                                 "+ gamma)^2; isochoric then has no effect; docs/model.md)",
+                                 choices=("whole", "fibres"))
     relaxation_time_s: float = setting(0.0, "first-order lag tau dgamma/dt = gamma* - gamma; 0 = "
                                        "gamma follows u_s instantly [s]", min=0.0, max=MAX_TIME_S)
 
