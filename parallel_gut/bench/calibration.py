@@ -8,7 +8,10 @@ first proximal slow wave of the window) over those free parameters and reports e
 pair (unconfined, mesentery) of peak |u| against the paper's pair, and their ratio: beta and
 u_th scale both peaks together, R moves the springs' stiffness only within the factor
 exp(+-gamma) that the paper's eta(r, s) allows, so the ratio tells which modelling
-difference is responsible if no point meets both numbers.
+difference is responsible if no point meets both numbers. Issue 24's candidate causes
+follow, one at a time over the default law: the fibre-wise active strain
+(``mechanics.activation.active_strain``), the mesentery's angle from +x
+(``mechanics.robin.theta_from``), a larger tube, and the Taylor-Hood element.
 
 Each case is run in-process on the bench's communicator into ``results/calibration-runs/``
 (a case with a complete summary.json there is reused, so an interrupted sweep resumes).
@@ -43,7 +46,21 @@ def _isochoric(changes: dict | None = None) -> dict:
     return {**ISOCHORIC_03, **(changes or {})}
 
 
+def _scaled_tube(scale: float) -> dict:
+    """The mesentery scene's tube (outer radius 1, wall 0.3, limbs 8, neck arcs 1.3 cm) with
+    every length times ``scale`` but the facing walls' rest gap (0.03 cm, which the contact's
+    absolute d_tol = 0.02 cm is set against) and the element sizes (the EP's front needs
+    them): a larger tube, as the paper's probe coordinates suggest (docs/model.md)."""
+    r = 1.0 * scale
+    return {"geometry.tube.outer_radius_cm": round(r, 6),
+            "geometry.tube.wall_thickness_cm": round(0.3 * scale, 6),
+            "geometry.tube.limb_length_cm": round(8.0 * scale, 6),
+            "geometry.tube.limb_spacing_cm": round(2.0 * r + 0.03, 6),
+            "geometry.tube.bend_radius_cm": round(1.3 * scale, 6)}
+
+
 _NON = {"mechanics.activation.isochoric": "false"}
+_FIBRES = {"mechanics.activation.active_strain": "fibres"}
 # not free (Table 2 gives eta_max, eta_min): what the springs would have to be instead
 _ETA_HALF = {"mechanics.robin.eta_max_kPa_cm": 0.15, "mechanics.robin.eta_min_kPa_cm": 0.05}
 _ETA_QUARTER = {"mechanics.robin.eta_max_kPa_cm": 0.075, "mechanics.robin.eta_min_kPa_cm": 0.025}
@@ -70,6 +87,22 @@ CASES = [
     ("non-isochoric, beta 0.45", {**_NON, **_beta(0.45)}),
     ("non-isochoric, beta 0.5", {**_NON, **_beta(0.5)}),
     ("non-isochoric, beta 0.6", {**_NON, **_beta(0.6)}),
+    # issue 24: candidate readings of the paper, one at a time over the default law
+    # (non-isochoric, beta 0.48). The fibre-wise active strain (Psi on the total C, only
+    # the l and c fibres on their elastic stretch): its wall contracts less for one gamma
+    # (tests/test_readings.py's free cube), hence beta above the default too
+    ("fibre-wise active strain, beta 0.48", _FIBRES),
+    ("fibre-wise active strain, beta 0.3", {**_FIBRES, **_beta(0.3)}),
+    ("fibre-wise active strain, beta 0.7", {**_FIBRES, **_beta(0.7)}),
+    # the mesentery's theta from +x (the paper's arctan2(y - y_c, x - x_c)); the
+    # unconfined scene has no springs, so its run is the default's
+    ("mesentery theta from +x", {"mechanics.robin.theta_from": "x"}),
+    # a larger tube: x1.5, and x2 (outer radius 2 cm, the colon-sized tube the probes fit,
+    # a U about 21 cm tall against the probes' 14-19 cm coordinates); cells ~ scale^3
+    ("tube x1.5 (R 1.5, wall 0.45, limbs 12 cm)", _scaled_tube(1.5)),
+    ("tube x2 (R 2, wall 0.6, limbs 16 cm)", _scaled_tube(2.0)),
+    # Taylor-Hood instead of the stabilised P1-P1 (no h^2 pressure stabilisation)
+    ("element P2-P1", {"mechanics.element": "P2-P1"}),
 ]
 QUICK = CASES[:2]
 
