@@ -14,6 +14,7 @@ from dolfinx import fem
 from mpi4py import MPI
 
 from parallel_gut import compat, config
+from parallel_gut.fields import FieldSet
 from parallel_gut.io.probes import PointProbes
 from parallel_gut.mechanics import boundary_conditions as bc
 from parallel_gut.mechanics import fibres, forms
@@ -163,6 +164,13 @@ def test_fibrewise_free_cube_and_its_printed_pressure():
     probes = PointProbes(domain.mesh, np.array([[0.3, 0.4, 0.5], [0.9, 0.1, 0.2]]), ["a", "b"])
     printed = paper_pressure_at(probes, mech)[:, 0]
     assert np.allclose(printed, p_exact + 2 * cfg.material.healthy.mu_kPa, rtol=0, atol=1e-8)
+    run_cfg = config.load("mechanics-activation", ["output.format=xdmf"])
+    run_cfg.mechanics = cfg
+    field_set = FieldSet(run_cfg, domain, mechanics=mech)
+    field_set.update()
+    field = next(f for f in field_set.point if f.name == "pressure")   # the output's field
+    assert np.allclose(field.x.array, p_exact + 2 * cfg.material.healthy.mu_kPa, rtol=0,
+                       atol=1e-8)
 
 
 # --------------------------------------------------------------------------------------------
@@ -228,3 +236,20 @@ def test_mesentery_stiffness_follows_theta_from(theta_from):
     counts = domain.mesh.comm.allreduce(np.array([np.sum(side > tol), np.sum(side < -tol)]),
                                         op=MPI.SUM)
     assert counts.min() > 20                   # both sides hold nodes
+
+
+def test_every_calibration_case_loads_for_both_scenes():
+    """bench calibration's cases (issue 24's among them) are valid --set lists for both
+    scenes, and the mesentery-only keys leave the unconfined run the default's."""
+    from parallel_gut.bench import calibration
+    for label, changes in calibration.CASES:
+        for scene in calibration.PAPER:
+            sets = calibration._sets(config.load(scene, []), changes, scene)
+            config.load(scene, sets)
+    sets = dict(calibration.CASES)["mesentery theta from +x"]
+    assert calibration._sets(config.load("unconfined", []), sets, "unconfined") == []
+    scaled = calibration._sets(config.load("mesentery", []),
+                               dict(calibration.CASES)["tube x2 (R 2, wall 0.6, limbs 16 cm)"],
+                               "mesentery")
+    tube = config.load("mesentery", scaled).geometry.tube
+    assert tube.limb_spacing_cm - 2 * tube.outer_radius_cm == pytest.approx(0.03)
