@@ -145,11 +145,28 @@ def _one(scene: str, label: str, changes: dict, comm) -> dict:
     return entry
 
 
-def run(out_dir, comm, quick: bool = False) -> dict:
+def _kept(keep) -> dict:
+    """{case label: its point} of an earlier calibration.json (``keep``; None: none)."""
+    if keep is None:
+        return {}
+    return {p["case"]: p for p in json.loads(Path(keep).read_text())["points"]}
+
+
+def run(out_dir, comm, quick: bool = False, keep=None) -> dict:
+    """The sweep; with ``keep`` (an earlier calibration.json) a case whose label and --set
+    lists are the same there is taken from it instead of run again (its points say so:
+    ``kept_from``)."""
     out = prepare(out_dir, comm)
     cases = QUICK if quick else CASES
+    earlier = _kept(keep)
     points = []
     for label, changes in cases:
+        old = earlier.get(label)
+        if old is not None and all(
+                old[scene]["set"] == _sets(config.load(scene, []), changes, scene)
+                for scene in PAPER):
+            points.append({**old, "kept_from": str(keep)})
+            continue
         pair = {scene: _one(scene, label, changes, comm) for scene in PAPER}
         u, m = pair["unconfined"]["peak_displacement_cm"], pair["mesentery"]["peak_displacement_cm"]
         points.append({"case": label, "unconfined": pair["unconfined"],
@@ -172,7 +189,8 @@ def run(out_dir, comm, quick: bool = False) -> dict:
 
 def _figure(points):
     plt = pyplot()
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4.6))
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(16, 6.5), layout="constrained",
+                                 gridspec_kw={"width_ratios": [1.0, 1.0]})
     for p in points:
         ax.plot(p["unconfined"]["peak_displacement_cm"], p["mesentery"]["peak_displacement_cm"],
                 "o", label=p["case"])
@@ -183,7 +201,7 @@ def _figure(points):
             label="paper's ratio 0.56")
     ax.set(xlabel="peak |u| unconfined [cm]", ylabel="peak |u| with mesentery [cm]",
            xlim=(0, lim), ylim=(0, lim * 0.7), title="each point: one parameter set")
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     labels = [p["case"] for p in points]
     bx.barh(range(len(points)), [p["ratio"] for p in points], color="C0")
     bx.axvline(PAPER["mesentery"] / PAPER["unconfined"], color="k", ls=":", label="paper")
@@ -191,5 +209,23 @@ def _figure(points):
     bx.set_yticklabels(labels, fontsize=8)
     bx.set(xlabel="peak |u| mesentery / unconfined", title="the ratio barely moves")
     bx.legend(fontsize=8)
-    fig.tight_layout()
     return fig
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    from mpi4py import MPI
+    parser = argparse.ArgumentParser(prog="python -m parallel_gut.bench.calibration",
+                                     description=__doc__.split("\n")[0])
+    parser.add_argument("--out", default="results/bench", help="output folder")
+    parser.add_argument("--keep", default=None, help="an earlier calibration.json: its cases "
+                        "with the same label and --set lists are taken from it, not rerun")
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args(argv)
+    run(args.out, MPI.COMM_WORLD, quick=args.quick, keep=args.keep)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
