@@ -10,7 +10,8 @@ Each is switched off, one at a time, in the scene that has it, over the same win
 warm-up; every run is measured as the findings page measures it (:mod:`parallel_gut.post.
 findings`): peak |u| and at the paper's probes, per zone the manometry against rest, its
 swing and the contact pressure's steadiness, where the wave stops arriving, the band's
-facing-wall motion and the contact's largest penetration.
+facing-wall motion and the contact's largest penetration. A variant whose mechanics fails
+is kept as it ended (``failed``, ``time_reached_s``; its figures up to there).
 
 Default: the paper's window (``scene.preset=paper``: 640-680 s after a 640 s warm-up,
 shared with the scene's own run, so each variant costs its window only), fields off.
@@ -25,6 +26,7 @@ from pathlib import Path
 
 from parallel_gut import config, simulation
 from parallel_gut.bench.common import prepare, pyplot, save
+from parallel_gut.failures import NumericalFailure
 from parallel_gut.post import findings, report
 
 _RING_OFF = ["mechanics.constriction.enabled=false"]
@@ -56,7 +58,10 @@ def run(out_dir, comm, quick: bool = False, scenes=tuple(VARIANTS)) -> dict:
             name = f"{scene}-{label.replace(' ', '-')}"
             folder = out / "ablation-runs" / name
             if not (folder / "summary.json").exists():
-                simulation.run_scene(config.load(scene, [*settings, *sets]), folder, comm)
+                try:
+                    simulation.run_scene(config.load(scene, [*settings, *sets]), folder, comm)
+                except NumericalFailure:  # its summary says so ("failed"): that is its answer
+                    pass
             row = comm.bcast(measure(folder) if comm.rank == 0 else None)
             rows.append({"scene": scene, "variant": label, "set": sets, **row})
             if comm.rank == 0:
@@ -92,6 +97,8 @@ def measure(folder: Path) -> dict:
             "violations": [v.get("kind") for v in res.get("violations", [])],
             "newton_its": res.get("mechanics", {}).get("newton_its"),
             "wall_s": summary.get("phases", {}).get("total", {}).get("wall_s"),
+            # a numerical failure ends the run at its last good state: its figures so far
+            "failed": summary.get("failed"), "time_reached_s": summary.get("time_reached_s"),
             "zones": zones}
 
 

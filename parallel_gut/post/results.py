@@ -308,8 +308,12 @@ def ablation_table(data: dict, source) -> list[str]:
         z = r["zones"].get(_OWN_ZONE.get(r["scene"], ""), {})
         silent = r["silent_from_cm"]
         facing = r["facing_distance_range_cm"] if r["scene"] == "adhesion" else None
+        variant = r["variant"]
+        if r.get("failed"):
+            variant += (f" (mechanics failed at t = {r['failed']['time_s']:g} s: figures up "
+                        f"to {r['time_reached_s']:g} s)")
         lines.append(
-            f"| {r['scene']} | {r['variant']} | {_fmt(r['peak_displacement_cm'])} | "
+            f"| {r['scene']} | {variant} | {_fmt(r['peak_displacement_cm'])} | "
             f"{_fmt(r['paper_1_cm'])} / {_fmt(r['paper_2_cm'])} | "
             f"{_fmt(z.get('pressure_change_from_rest_kPa'), digits=2)} | "
             f"{_fmt(z.get('pressure_swing_kPa'), digits=2)} | "
