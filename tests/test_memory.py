@@ -16,8 +16,8 @@ from parallel_gut.mesh.blocks import BOTTOM, FOUNDATION, SIDES, TOP, UPPER, two_
 from parallel_gut.recorder import memory_after_first_contact, resident_mib
 
 GAP, DELTA = 0.05, 0.1
-#: the envelope measured on the paper window (docs/stability.md)
-ENVELOPE_NODES = 24
+#: the default envelope (measured on the paper window, docs/stability.md)
+ENVELOPE_NODES = ContactConfig().pattern_envelope_nodes
 
 
 def _live_petsc_objects() -> int:

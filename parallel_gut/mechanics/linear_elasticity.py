@@ -22,6 +22,7 @@ from parallel_gut import compat
 from parallel_gut.config import ContactConfig
 from parallel_gut.contact import SelfContact, snes_hooks, solve_with_contact
 from parallel_gut.mesh.tags import CONTACT_1, CONTACT_2
+from parallel_gut.mechanics.solver import DIRECT_LU
 from parallel_gut.solvers.snes import SNESProblem
 
 #: the relative and absolute residual tolerance of the pairing test (see contact.loop)
@@ -69,8 +70,7 @@ class ElasticContactProblem:
         owned = self.bc_dofs[self.bc_dofs < V.dofmap.index_map.size_local * gdim]
         bc_global = V.dofmap.index_map.local_range[0] * gdim + owned if len(owned) else None
         defaults = {"snes_linesearch_type": "basic", "snes_rtol": 1e-10, "snes_atol": 1e-9,
-                    "snes_stol": 0.0, "snes_max_it": 60, "ksp_type": "preonly",
-                    "pc_type": "lu", "pc_factor_mat_solver_type": "mumps",
+                    "snes_stol": 0.0, "snes_max_it": 60, **DIRECT_LU,
                     **(petsc_options or {})}
         self.problem = SNESProblem(residual, self.u, self.bcs, prefix=prefix, defaults=defaults,
                                    **snes_hooks(self.contact, lambda: self.u, self.u,

@@ -67,8 +67,13 @@ SNES_DEFAULTS = {"snes_type": "newtonls", "snes_linesearch_type": "bt", "snes_rt
 # ``pmat_reuse_pattern`` (package option, not PETSc's): the preconditioning matrix
 # P = J + M_p follows J's pattern with array copies (see SNESProblem); 0 gives the
 # row-by-row copy and AXPY of every Jacobian of the legacy configuration.
+#: MUMPS LU. Its workspace is its analysis' estimate plus ICNTL(14) %: the contact pattern
+#: envelope's explicit zeros (contact.pattern_envelope_nodes) make the estimate short on P2
+#: contact (dolfinx 0.9's MUMPS 5.7: INFOG(1) = -9 at the default 20 %, solved at 50 %)
+DIRECT_LU = {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps",
+             "mat_mumps_icntl_14": 50}
 SOLVER_OPTIONS = {
-    "direct": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"},
+    "direct": DIRECT_LU,
     "fieldsplit": {**_SCHUR, **_GAMG, **_FAST},
     "fieldsplit-boomeramg": {**_SCHUR, **_BOOMERAMG_ELASTICITY, **_FAST},
     "fieldsplit-gamg": {**_SCHUR, **_GAMG},

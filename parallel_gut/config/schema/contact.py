@@ -49,15 +49,14 @@ class ContactConfig:
     partner_tangent: bool = setting(True, "add the partner-side tangent -dF/du_partner to the "
                                     "Jacobian (solvers that support it; without it Newton only "
                                     "sees each point's own penalty stiffness)")
-    pattern_envelope_nodes: int = setting(0, "with the partner tangent: each contact point's "
+    pattern_envelope_nodes: int = setting(24, "with the partner tangent: each contact point's "
                                           "Jacobian rows are given, before the first contact, "
                                           "the couplings to its this many nearest nodes of the "
                                           "other surface (reference configuration), so that "
-                                          "later pairings rarely need a pattern merge, each of "
-                                          "which costs resident memory (docs/stability.md: 24 "
-                                          "keeps the paper window's growth to 3.9 %); 0 = none, "
-                                          "the default: on dolfinx 0.9 a P2 contact test fails "
-                                          "with it [-]", min=0, max=10000)
+                                          "later pairings need no pattern merge, each of which "
+                                          "costs resident memory (docs/stability.md: 24 keeps "
+                                          "the paper window's growth to 3.9 %, 12 to 9.4 %); "
+                                          "0 = none [-]", min=0, max=10000)
     quadrature_degree: int = setting(0, "quadrature degree of the contact integrals; 0 = "
                                      "2 x the displacement degree", min=0, max=10)
     traction_area: str = setting("current", "the penalty pressure is per unit 'current' area "
