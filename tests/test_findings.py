@@ -27,7 +27,18 @@ def test_wave_arrival_names_the_silent_tail():
                                          20.0: (None, 5.0, 1.0)})
     w = findings.wave_arrival(summary)
     assert w["silent_from_cm"] == 15.0          # 5 cm is silent, but the wave passes it
+    assert w["silent_between_cm"] == [[5.0, 5.0]]
     assert (w["silent_probes"], w["probes"]) == (3, 5)
+
+
+def test_wave_arrival_names_each_silent_stretch_between_active_probes():
+    """The healthy tube's pattern: proximal probes active, a silent stretch, distal active."""
+    probes = {s: (None if 12.0 < s < 19.0 else 640.0 + s, 5.0, 1.0)
+              for s in (1.0, 6.0, 11.0, 12.5, 15.0, 18.5, 19.5, 22.0)}
+    w = findings.wave_arrival(_summary("mesentery", probes))
+    assert w["silent_from_cm"] is None
+    assert w["silent_between_cm"] == [[12.5, 18.5]]
+    assert (w["silent_probes"], w["probes"]) == (3, 8)
 
 
 def test_manometry_is_measured_against_each_zones_rest_level():

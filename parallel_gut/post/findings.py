@@ -47,15 +47,25 @@ def _zones_at(summary: dict, s) -> list[str]:
 
 
 def wave_arrival(summary: dict) -> dict:
-    """The first activation [s] of every lumen probe by its s [cm], and the arc length from
-    which on no probe activates in the window (None: every probe does)."""
+    """The first activation [s] of every lumen probe by its s [cm]; the arc length from
+    which on no probe activates in the window (None: the last one does); and the stretches
+    of silent probes between activated ones, [first s, last s] each (where proximal waves
+    die out before the distal tract's own rhythm takes over: docs/model.md)."""
     lumen = _lumen(summary)
     first = {round(p["s_cm"], 2): p.get("first_activation_s") for p in lumen}
     silent = [s for s, t in first.items() if t is None]
     reached = [s for s, t in first.items() if t is not None]
     beyond = [s for s in silent if not reached or s > max(reached)]
+    gaps, run = [], []
+    for s, t in first.items():            # in order of s
+        if t is None and reached and s < max(reached):
+            run.append(s)
+        elif run:
+            gaps.append([run[0], run[-1]])
+            run = []
     return {"first_activation_s": first,
             "silent_from_cm": min(beyond) if beyond else None,
+            "silent_between_cm": gaps,
             "silent_probes": len(silent), "probes": len(first)}
 
 

@@ -164,11 +164,14 @@ def _window_phrase(runs: dict) -> str:
 def _arrival(run: dict) -> str:
     """Where the wave arrives in a run's window (post/findings.py)."""
     w = findings.wave_arrival(run["summary"])
+    gaps = "".join(f"; the probes at s = {a:g}-{b:g} cm never activate" if a != b else
+                   f"; the probe at s = {a:g} cm never activates"
+                   for a, b in w["silent_between_cm"])
     if w["silent_from_cm"] is None:
-        return (f"the wave reaches the last lumen probe ({w['probes'] - w['silent_probes']} of "
+        return (f"the last lumen probe activates{gaps} ({w['probes'] - w['silent_probes']} of "
                 f"{w['probes']} probes activate in the window)")
-    return (f"no lumen probe from s = {w['silent_from_cm']:g} cm on activates in the window "
-            f"({w['silent_probes']} of {w['probes']} silent)")
+    return (f"no lumen probe from s = {w['silent_from_cm']:g} cm on activates in the window"
+            f"{gaps} ({w['silent_probes']} of {w['probes']} silent)")
 
 
 def _manometry(run: dict) -> str:
@@ -241,7 +244,11 @@ def _findings(runs: dict) -> list[str]:
         "| severe hernia: marked slowing of the wave in the strangulation and pre-strangulation "
         f"zones; peristaltic contractions persist in the healthy region | wave delay: "
         f"{_fmt_delay(delay['hernia-severe'])} (healthy {_fmt(delay['mesentery'])} s); "
-        f"{_arrival(runs['hernia-severe'])} (healthy tube: {_arrival(runs['mesentery'])}) |",
+        f"{_arrival(runs['hernia-severe'])} (healthy tube: {_arrival(runs['mesentery'])}). "
+        "The silent stretch is in every scene: ε_i's fall along s splits the tract into a "
+        "proximal plateau of 10 s waves and a slower distal one, and the proximal waves die "
+        "out between them (with ε_i uniform the tract oscillates as one; docs/model.md, "
+        "'Frequency plateaus') |",
         "| severe hernia: much smaller displacement in the pre-strangulation zone (probe "
         f"(0, -17, 19.4)) | \\|u\\| at paper_1: {_fmt(amp(runs['mesentery'], 'paper_1'))} "
         f"healthy, {_fmt(amp(runs['hernia-moderate'], 'paper_1'))} moderate, "
