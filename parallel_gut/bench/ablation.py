@@ -38,9 +38,9 @@ VARIANTS = {
     "hernia-severe": [("as the scene", []),
                       # the abdomen's springs belong to the ring: both go
                       ("ring and abdominal springs off", _RING_OFF),
-                      ("abdominal springs off", ["mechanics.constriction.abdomen_eta_kPa_cm=0"]),
-                      ("strangulation contracts",
-                       ["mechanics.material.strangulation.contractility=1.0"])],
+                      ("abdominal springs off", ["mechanics.constriction.abdomen_eta_kPa_cm=0"])],
+    # (the severe case's contracting strangulation is not run: the moderate one answers the
+    # paper's text, and under the tighter ring its first 2 s took 76 s: an ETA of 24 min)
     "adhesion": [("as the scene", []), ("tie off", ["contact.tie_zone="]),
                  ("band contracts", ["mechanics.material.adhesion.contractility=1.0"])],
 }
