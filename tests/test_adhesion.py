@@ -236,11 +236,11 @@ def test_non_contractile_zone_develops_no_active_strain():
 
 
 def test_facing_motion_is_a_range_split_across_and_along_the_walls():
-    """results' facing-wall figures from a known motion: wall B oscillates across the gap by
+    """The findings' facing-wall figures from a known motion: wall B oscillates across the gap by
     +-a and slides along the tube by +-b while wall A stands, the window starting mid-swing;
     the ranges are 2a across, 2b along (the largest sliding), and the distance's range is that of |B - A| (not
     the largest change from the first output, which would be a + b-ish here)."""
-    from parallel_gut.post import results
+    from parallel_gut.post import findings
     a, b, gap = 0.02, 0.3, 0.33
     t = np.linspace(0.0, 10.0, 401)
     phase = 2 * np.pi * t / 5.0 + 0.7
@@ -250,7 +250,7 @@ def test_facing_motion_is_a_range_split_across_and_along_the_walls():
     probes = [{"name": "facing_A", "point_cm": [-gap / 2, 4.0, 0.0]},
               {"name": "facing_B", "point_cm": [gap / 2, 4.0, 0.0]}]
     run = {"summary": {"results": {"probes": probes}}, "columns": columns, "data": data}
-    motion = results._facing_motion(run)
+    motion = findings.facing_motion(run)
     rel = np.array([gap, 0.0, 0.0]) + uB
     assert motion["across"] == pytest.approx(np.ptp(rel[:, 0]), rel=1e-12)
     assert motion["across"] == pytest.approx(2 * a, rel=1e-3)
