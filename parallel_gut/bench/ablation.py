@@ -21,7 +21,6 @@ shared with the scene's own run, so each variant costs its window only), fields 
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from parallel_gut import config, simulation
