@@ -47,16 +47,18 @@ def _isochoric(changes: dict | None = None) -> dict:
 
 
 def _scaled_tube(scale: float) -> dict:
-    """The mesentery scene's tube (outer radius 1, wall 0.3, limbs 8, neck arcs 1.3 cm) with
-    every length times ``scale`` but the facing walls' rest gap (0.03 cm, which the contact's
-    absolute d_tol = 0.02 cm is set against) and the element sizes (the EP's front needs
-    them): a larger tube, as the paper's probe coordinates suggest (docs/model.md)."""
-    r = 1.0 * scale
+    """The mesentery scene's tube with every length times ``scale`` but the facing walls'
+    rest gap (limb spacing - 2 outer radii, which the contact's absolute d_tol is set
+    against) and the element sizes (the EP's front needs them): a larger tube, as the
+    paper's probe coordinates suggest (docs/model.md)."""
+    tube = config.load("mesentery", []).geometry.tube
+    r = tube.outer_radius_cm * scale
+    gap = tube.limb_spacing_cm - 2.0 * tube.outer_radius_cm
     return {"geometry.tube.outer_radius_cm": round(r, 6),
-            "geometry.tube.wall_thickness_cm": round(0.3 * scale, 6),
-            "geometry.tube.limb_length_cm": round(8.0 * scale, 6),
-            "geometry.tube.limb_spacing_cm": round(2.0 * r + 0.03, 6),
-            "geometry.tube.bend_radius_cm": round(1.3 * scale, 6)}
+            "geometry.tube.wall_thickness_cm": round(tube.wall_thickness_cm * scale, 6),
+            "geometry.tube.limb_length_cm": round(tube.limb_length_cm * scale, 6),
+            "geometry.tube.limb_spacing_cm": round(2.0 * r + gap, 6),
+            "geometry.tube.bend_radius_cm": round(tube.bend_radius_cm * scale, 6)}
 
 
 _NON = {"mechanics.activation.isochoric": "false"}
