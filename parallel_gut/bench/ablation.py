@@ -13,8 +13,8 @@ swing and the contact pressure's steadiness, where the wave stops arriving, the 
 facing-wall motion and the contact's largest penetration. A variant whose mechanics fails
 is kept as it ended (``failed``, ``time_reached_s``; its figures up to there).
 
-Default: the paper's window (``scene.preset=paper``: 640-680 s after a 640 s warm-up,
-shared with the scene's own run, so each variant costs its window only), fields off.
+Default: the paper's window (``scene.preset=paper``: 640-680 s after a 640 s warm-up, made
+by a scene's first variant and reused by the others), fields off.
 ``--quick``: the coarse default window cut to 4 s after a 20 s warm-up. The runs are kept in
 ``OUT/ablation-runs`` (a complete run there is reused: the bench resumes).
 """
