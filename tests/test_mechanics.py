@@ -472,6 +472,19 @@ def test_lumen_pressure_resultant():
     assert reaction[1] == pytest.approx(expected[1], rel=0.04)
 
 
+def test_a_lumen_pressure_needs_its_term_built():
+    """At mechanics.lumen_pressure_kPa = 0 the forms leave the lumen term out (it would cost
+    every Jacobian for nothing), so a pressure set later would be silently ignored: it is
+    refused instead."""
+    gcfg = config.GeometryConfig(kind="slab", slab=config.SlabGeometry(
+        length_cm=2.0, width_cm=1.0, cells_along=2, cells_across=1))
+    mech = Mechanics(build_domain(gcfg, MPI.COMM_WORLD), mechanics_config())
+    assert not mech.forms.lumen_pressure
+    mech.set_lumen_pressure(0.0)
+    with pytest.raises(ValueError, match="lumen_pressure_kPa"):
+        mech.set_lumen_pressure(1.0)
+
+
 @pytest.mark.parametrize("energy_degree", [1, 2, 4])
 def test_pressure_mass_is_definite_whatever_the_energy_quadrature(energy_degree):
     """The Schur preconditioner's -M_p / (2 mu) is negative definite and integrates to

@@ -22,6 +22,8 @@ With one rank, the 2-rank rows come from ``mpirun -n 2`` of this module (``--wor
 """
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import os
 import subprocess
@@ -165,7 +167,8 @@ def utube_fraction(comm) -> dict:
         sc = SelfContact(domain.mesh, domain.facet_tags, (CONTACT_1, CONTACT_2),
                          spaces.displacement_space, cfg.contact, stiffness_kPa=10.0,
                          jacobian_numbering=spaces.displacement_jacobian_numbering())
-        mech = Mechanics(domain, cfg.mechanics, spaces=spaces, contact=sc)
+        mech = Mechanics(domain, dataclasses.replace(cfg.mechanics, lumen_pressure_kPa=0.5),
+                         spaces=spaces, contact=sc)
         mech.set_lumen_pressure(0.5)
         before = sc.stats()
         t0 = time.perf_counter()

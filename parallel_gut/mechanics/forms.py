@@ -7,7 +7,7 @@ For the state w = (u, p) and all (v, q):
         - int zeta grad p . grad q dX                        Brezzi-Pitkaranta (P1-P1)
         + int_Gamma eta F^-T u . v dA                         mesentery (Robin) springs
         + int_adh eta_a F^-T (u - u_ref) . v dA               adhesion springs
-        + int_lumen p_0 J F^-T N . v dA                       lumen follower pressure
+        [+ int_lumen p_0 J F^-T N . v dA]                     lumen follower pressure
         [+ sum of extra_terms(domain, F, u, v, ds)]           imposed pathologies
         [+ contact.residual(u, v)]                            self-contact
 
@@ -18,7 +18,9 @@ fibre terms on their elastic stretch ('fibres').
 
 The q-equation is the paper's times -1, which makes the Jacobian symmetric,
 [[A, -B^T], [-B, -zeta L]]. The terms are added in this order (the order fixes the
-generated code, and so the round-off). The springs and the lumen pressure are the paper's
+generated code, and so the round-off). The lumen pressure term is built only where
+``mechanics.lumen_pressure_kPa`` is not 0: a term of zero pressure cost 11 % of every
+Jacobian on the coarse U-tube (tests/regression/jacobian_cost.py). The springs and the lumen pressure are the paper's
 model of the wall; an imposed pathology (:mod:`parallel_gut.pathology`: what a scene does to
 the wall from outside) brings its own terms through ``extra_terms``, so that this module
 names none.
@@ -52,14 +54,17 @@ class MechanicsForms:
     adhesion: object            # DG0 indicator of the adhesion zone
     dx: ufl.Measure
     ds: ufl.Measure
+    lumen_pressure: bool        # whether the lumen pressure term is in the residual
 
 
 def measures(mesh, facet_tags, cfg: MechanicsConfig) -> tuple[ufl.Measure, ufl.Measure]:
-    """dx and ds (with the facet tags) at the configured quadrature degree."""
+    """dx at the configured quadrature degree, and ds (with the facet tags) at that degree
+    but at least 2: the surface terms are products of P1 fields (the springs' eta u . v is
+    cubic on a P1 facet), while the cell energy of a P1 wall has a constant F per cell."""
     qdeg = cfg.quadrature_degree or (4 if cfg.element == "P2-P1" else 2)
-    metadata = {"quadrature_degree": qdeg}
-    return (ufl.Measure("dx", domain=mesh, metadata=metadata),
-            ufl.Measure("ds", domain=mesh, subdomain_data=facet_tags, metadata=metadata))
+    return (ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": qdeg}),
+            ufl.Measure("ds", domain=mesh, subdomain_data=facet_tags,
+                        metadata={"quadrature_degree": max(2, qdeg)}))
 
 
 def active_strain(gamma_l, gamma_c, frame, isochoric: bool):
@@ -167,7 +172,8 @@ def build(domain, cfg: MechanicsConfig, state, activation, fibres, material,
         R = R + adhesion_residual(rb.eta_adhesion_kPa_cm, adhesion, F,
                                   u if u_ref is None else u - u_ref, v, ds,
                                   rb.adhesion_on_lumen)
-    R = R + lumen_pressure_residual(activation.lumen_pressure, F, v, ds, mesh)
+    if cfg.lumen_pressure_kPa != 0.0:
+        R = R + lumen_pressure_residual(activation.lumen_pressure, F, v, ds, mesh)
     for terms in extra_terms:
         for term in terms(domain, F, u, v, ds):
             R = R + term
@@ -176,4 +182,5 @@ def build(domain, cfg: MechanicsConfig, state, activation, fibres, material,
     return MechanicsForms(
         residual=R, jacobian=ufl.derivative(R, state, dw),
         pressure_mass=pressure_mass(material.mu, ufl.split(dw)[1], q, dx),
-        u=u, v=v, F=F, J=J, zeta=zeta, eta=eta, adhesion=adhesion, dx=dx, ds=ds)
+        u=u, v=v, F=F, J=J, zeta=zeta, eta=eta, adhesion=adhesion, dx=dx, ds=ds,
+        lumen_pressure=cfg.lumen_pressure_kPa != 0.0)

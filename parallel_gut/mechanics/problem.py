@@ -176,7 +176,11 @@ class Mechanics:
         self.activation.set_prescribed(t)
 
     def set_lumen_pressure(self, pressure_kPa: float) -> None:
-        """Target follower pressure on the lumen for the next :meth:`solve` [kPa]."""
+        """Target follower pressure on the lumen for the next :meth:`solve` [kPa]; the
+        forms have its term only if ``mechanics.lumen_pressure_kPa`` was not 0."""
+        if pressure_kPa != 0.0 and not self.forms.lumen_pressure:
+            raise ValueError("a lumen pressure needs mechanics.lumen_pressure_kPa != 0 when "
+                             "the mechanics is built: its term is left out otherwise")
         self.activation.set_lumen_pressure(pressure_kPa)
 
     def predict(self, t: float) -> None:

@@ -45,3 +45,18 @@ def res():
     with b.localForm() as l: l.set(0)
     fem.petsc.assemble_vector(b, L)
 print("residual %.4f s" % t(res))
+for kind in ("cell", "exterior_facet"):
+    part = ufl.Form([i for i in forms.jacobian.integrals() if i.integral_type() == kind])
+    if part.empty():
+        continue
+    ap = compat.form(part)
+    def jp():
+        A.zeroEntries(); fem.petsc.assemble_matrix(A, ap); A.assemble()
+    print(f"jacobian, {kind} integrals only %.4f s" % t(jp))
+for i in forms.jacobian.integrals():
+    if i.integral_type() != "exterior_facet":
+        continue
+    ap = compat.form(ufl.Form([i]))
+    def jp():
+        A.zeroEntries(); fem.petsc.assemble_matrix(A, ap); A.assemble()
+    print("  facet integral on", i.subdomain_id(), "%.4f s" % t(jp))

@@ -220,7 +220,8 @@ class MechanicsConfig:
     activation: ActivationConfig = setting(ActivationConfig(), "active-strain law")
     prescribed: PrescribedActivation = setting(PrescribedActivation(), "prescribed u_s (no EP)")
     lumen_pressure_kPa: float = setting(0.0, "follower pressure on the lumen, positive inflates "
-                                        "[kPa]", min=-1e3, max=1e3)
+                                        "[kPa]; 0 leaves the term out of the forms",
+                                        min=-1e3, max=1e3)
     fixed_ends: bool = setting(True, "clamp the end faces Gamma_D1, Gamma_D2 (u = 0)")
     increments: IncrementConfig = setting(IncrementConfig(), "increments and cut-backs")
     predictor: str = setting("none", "first Newton guess of a solve: 'none' (the last "
