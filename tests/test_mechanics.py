@@ -472,6 +472,36 @@ def test_lumen_pressure_resultant():
     assert reaction[1] == pytest.approx(expected[1], rel=0.04)
 
 
+def test_one_point_per_p1_cell_is_exact_where_the_activation_is_uniform():
+    """The P1-P1 default integrates the energy at one point per cell. F is constant per
+    cell, so with a uniform active strain (and the slab's uniform fibres) the residual at
+    any state equals the degree-4 one to round-off; with an activation that varies along
+    the slab it does not (the centroid reads the P1 strains' mean)."""
+    gcfg = config.GeometryConfig(kind="slab", slab=config.SlabGeometry(
+        length_cm=2.0, width_cm=1.0, cells_along=4, cells_across=2))
+    domain = build_domain(gcfg, MPI.COMM_WORLD)
+    mechs = [Mechanics(domain, mechanics_config(quadrature_degree=q)) for q in (0, 4)]
+    assert [m.forms.dx.metadata()["quadrature_degree"] for m in mechs] == [1, 4]
+    state = np.random.default_rng(7).uniform(-0.05, 0.05, mechs[0].state.x.array.size)
+    x = mechs[0].activation.P1.tabulate_dof_coordinates()[:, 0]
+
+    def residuals(gamma):
+        out = []
+        for m in mechs:
+            m.state.x.array[:] = state
+            m.activation.gamma_l.x.array[:] = gamma
+            m.activation.gamma_c.x.array[:] = 0.5 * gamma
+            b = fem.petsc.assemble_vector(fem.form(m.forms.residual))
+            b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+            out.append(b)
+        return out[0].norm(), (out[0] - out[1]).norm()
+
+    norm, diff = residuals(np.full_like(x, 0.2))
+    assert diff < 1e-12 * norm
+    norm, diff = residuals(0.3 * x / 2.0)
+    assert diff > 1e-6 * norm
+
+
 def test_a_lumen_pressure_needs_its_term_built():
     """At mechanics.lumen_pressure_kPa = 0 the forms leave the lumen term out (it would cost
     every Jacobian for nothing), so a pressure set later would be silently ignored: it is

@@ -1,24 +1,29 @@
-"""Benchmark ``mechanics-levers``: the cost levers of the coarse default, each switched on
+"""Benchmark ``mechanics-levers``: the cost levers of the coarse default, each switched
 alone against the default, side by side in one process (fast-and-accurate issue, item 1).
 
 Every run is the default ``mesentery`` scene (coarse preset, the 170-205 s window after the
 stored EP warm-up, field output off) on the ranks the benchmark is given. A run differs
 from the default by ``--set`` keys and PETSc options only (set as if given on the command
-line, :func:`parallel_gut.solvers.options.temporary`). The levers:
+line, :func:`parallel_gut.solvers.options.temporary`). The levers the default takes, each
+switched back to what it replaced ("before: ..."):
 
-- ``jit``: the form kernels compiled with ``-O3 -march=native`` (``-jit_cflags``) instead of
-  dolfinx's ``-O2``;
-- ``quadrature``: one quadrature point per P1 tetrahedron (``mechanics.quadrature_degree=1``;
-  the displacement gradient is constant per cell, the fibres and the active strains are P1)
-  instead of four;
-- ``newton-rtol``: Newton stopped at a residual reduction of 1e-6 instead of 1e-9 (the
-  coarse preset's discretisation error in peak |u| is about 2 %: a Newton error of 1e-6
-  relative is four orders below it);
-- ``predictor``: Newton started from the linear extrapolation of the last two equilibria
-  (``mechanics.predictor=linear``) instead of the last one;
-- ``lag-jacobian``: the Jacobian re-assembled at every second Newton iteration;
-- ``ep-rtol``: the EP diffusion's CG stopped at 1e-8 instead of 1e-10; ``ep-jacobi``: with a
-  Jacobi preconditioner instead of PETSc's default (block Jacobi / ICC).
+- ``quadrature``: the P1-P1 energy at four points per tetrahedron instead of one
+  (``mechanics.quadrature_degree=2``; the displacement gradient is constant per cell, the
+  fibres and the active strains are P1);
+- ``pc-persists``: the lagged preconditioner kept across Newton solves
+  (``-mech_snes_lag_preconditioner_persists 1``) instead of rebuilt at each solve's first
+  iteration;
+- ``ew-rtol0``: a first Eisenstat-Walker forcing term of 1e-3 instead of 1e-2;
+- ``newton-rtol``: Newton stopped at a residual reduction of 1e-9 instead of 1e-6 (the
+  coarse preset's discretisation error in peak |u| is about 2 %);
+- ``before``: all of these at once, i.e. the default of session 14.
+
+The levers measured and not taken: ``jit`` (kernels compiled with ``-O3 -march=native``
+instead of dolfinx's ``-O2``), ``predictor`` (Newton started from the linear extrapolation
+of the last two equilibria), ``lag-jacobian`` (the Jacobian re-assembled at every second
+Newton iteration), ``ep-rtol`` (the EP diffusion's CG stopped at 1e-6 instead of 1e-10: its
+answers would then differ between rank counts at about 1e-7), ``ep-jacobi`` (a Jacobi
+preconditioner for the EP's CG instead of block Jacobi / ILU).
 
 The answers are compared with the first default run: peak |u| over the window, the probe
 displacements, the smallest gap and the peak contact pressure, the volume defect and the
@@ -46,22 +51,29 @@ O3 = {"jit_cflags": "-O3 -march=native -g0"}
 
 # (label, lever, --set keys, PETSc options (full names))
 DEFAULT = ("default", None, [], {})
+#: what each lever the default takes replaced
+BEFORE = {"quadrature": (["mechanics.quadrature_degree=2"], {}),
+          "pc-persists": ([], {"mech_snes_lag_preconditioner_persists": "1"}),
+          "ew-rtol0": ([], {"mech_snes_ksp_ew_rtol0": "1e-3"}),
+          "newton-rtol": (["mechanics.newton_rtol=1e-9"], {})}
 RUNS = [
     DEFAULT,
-    ("jit -O3 -march=native", "jit", [], O3),
-    ("quadrature degree 1", "quadrature", ["mechanics.quadrature_degree=1"], {}),
-    ("Newton rtol 1e-6", "newton-rtol", [], {"mech_snes_rtol": "1e-6"}),
-    ("predictor linear", "predictor", ["mechanics.predictor=linear"], {}),
+    ("before: quadrature degree 2", "quadrature", *BEFORE["quadrature"]),
+    ("before: PC kept across solves", "pc-persists", *BEFORE["pc-persists"]),
+    ("before: EW rtol0 1e-3", "ew-rtol0", *BEFORE["ew-rtol0"]),
+    ("before: Newton rtol 1e-9", "newton-rtol", *BEFORE["newton-rtol"]),
     ("default (repeat)", None, [], {}),
+    ("jit -O3 -march=native", "jit", [], O3),
+    ("predictor linear", "predictor", ["mechanics.predictor=linear"], {}),
     ("Jacobian every 2nd it", "lag-jacobian", [], {"mech_snes_lag_jacobian": "2"}),
-    ("EP CG rtol 1e-8", "ep-rtol", [], {"ep_split_ksp_rtol": "1e-8"}),
+    ("EP CG rtol 1e-6", "ep-rtol", [], {"ep_split_ksp_rtol": "1e-6"}),
     ("EP CG + Jacobi", "ep-jacobi", [], {"ep_split_pc_type": "jacobi"}),
-    ("all chosen levers", "all", ["mechanics.quadrature_degree=1", "mechanics.predictor=linear"],
-     {**O3, "mech_snes_rtol": "1e-6", "ep_split_ksp_rtol": "1e-8"}),
+    ("before: all of them", "before", [k for keys, _ in BEFORE.values() for k in keys],
+     {k: v for _, opts in BEFORE.values() for k, v in opts.items()}),
     ("default (repeat 2)", None, [], {}),
 ]
 #: --quick: the default and one lever over the window's first 4 s (a smoke run of the bench)
-QUICK_RUNS = [DEFAULT, RUNS[3]]
+QUICK_RUNS = [DEFAULT, RUNS[3]]   # the default and the first EW forcing term
 QUICK_SETTINGS = ["time.end_time_s=174"]
 #: a window of one output interval, to compile a run's kernels before it is timed
 COMPILE_ONLY = ["time.end_time_s=171"]
@@ -190,7 +202,7 @@ def _figure(rows, result):
     fig, (ax_m, ax_e, ax_d) = plt.subplots(1, 3, figsize=(15, 5), sharey=True,
                                            layout="constrained")
     y = np.arange(len(rows))
-    colours = ["0.55" if r["lever"] is None else "tab:green" if r["lever"] == "all"
+    colours = ["0.55" if r["lever"] is None else "tab:green" if r["lever"] == "before"
                else "tab:blue" for r in rows]
     for ax, key, base, title in (
             (ax_m, "mechanics_wall_s", result["default_mechanics_wall_s"], "mechanics"),

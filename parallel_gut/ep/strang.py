@@ -30,6 +30,9 @@ class StrangIntegrator(IntegratorBase):
                  timer: Timer | None = None):
         super().__init__(ep, timer)
         self.dt = ep.cfg.dt_s
+        # CG to 1e-10: looser (1e-6 took 40 % fewer iterations, the state 4e-7 off after
+        # 60 s, bench mechanics-levers) would make the answers depend on the ranks' block
+        # Jacobi at about that level, and they agree from 1 to N ranks to 1e-8 now
         options.set_defaults(prefix, {"ts_type": "cn", "ts_adapt_type": "none",
                                       "ksp_type": "cg", "ksp_rtol": 1e-10})
         self.ts = ts = make_ts(ep.domain.comm, prefix, self.dt)

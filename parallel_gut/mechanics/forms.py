@@ -57,11 +57,19 @@ class MechanicsForms:
     lumen_pressure: bool        # whether the lumen pressure term is in the residual
 
 
+#: the energy's quadrature degree where ``mechanics.quadrature_degree`` is 0. P1-P1: one
+#: point per tetrahedron, where F is constant, so the pressure terms and the stabilisation
+#: are exact and only the P1 active strains and fibres are read at the centroid; against 4
+#: points the coupled answers move by 9e-4 (peak |u|) for a Jacobian 1.5x cheaper (bench
+#: mechanics-levers). P2-P1: degree 4, the accurate choice (2 is its cheaper one).
+DEFAULT_QUADRATURE_DEGREE = {"P1-P1": 1, "P2-P1": 4}
+
+
 def measures(mesh, facet_tags, cfg: MechanicsConfig) -> tuple[ufl.Measure, ufl.Measure]:
     """dx at the configured quadrature degree, and ds (with the facet tags) at that degree
     but at least 2: the surface terms are products of P1 fields (the springs' eta u . v is
     cubic on a P1 facet), while the cell energy of a P1 wall has a constant F per cell."""
-    qdeg = cfg.quadrature_degree or (4 if cfg.element == "P2-P1" else 2)
+    qdeg = cfg.quadrature_degree or DEFAULT_QUADRATURE_DEGREE[cfg.element]
     return (ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": qdeg}),
             ufl.Measure("ds", domain=mesh, subdomain_data=facet_tags,
                         metadata={"quadrature_degree": max(2, qdeg)}))

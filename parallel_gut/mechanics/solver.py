@@ -3,7 +3,8 @@ rigid-body near-nullspace on u, and the SNES problem built from them.
 
 The default linear solver is FGMRES preconditioned by a lower Schur-complement fieldsplit on
 (u, p): algebraic multigrid on A (GAMG with the six rigid-body modes as near-nullspace; or
-BoomerAMG), rebuilt at every third Jacobian, with Eisenstat-Walker Krylov tolerances; and
+BoomerAMG), rebuilt at each solve's first Newton iteration and every third Jacobian after
+it, with Eisenstat-Walker Krylov tolerances; and
 for the Schur complement S = -zeta L - B A^-1 B^T the matrix
 -zeta L - M_p / (2 mu) (M_p the pressure mass matrix, spectrally equivalent to S
 independently of h; it enters only the preconditioning matrix). ``linear_solver = "direct"``
@@ -42,16 +43,19 @@ _GAMG = {"fieldsplit_u_pc_type": "gamg", "fieldsplit_u_pc_gamg_type": "agg",
          "fieldsplit_u_mg_levels_pc_type": "jacobi", "fieldsplit_u_mg_levels_ksp_max_it": 4}
 # The fast Newton-Krylov loop (``bench mechanics-solvers`` measures each part with and
 # without on the coarse mesentery window; docs/mechanics.md):
-# - inexact Newton: Eisenstat-Walker forcing terms, capped at 1e-2 and starting at 1e-3
+# - inexact Newton: Eisenstat-Walker forcing terms, starting at and capped at 1e-2
 #   (PETSc's defaults 0.3/0.9 cost extra Newton iterations, and one Jacobian assembly
-#   costs as much as 10-40 FGMRES iterations); the SNES still stops at the same
-#   snes_rtol/atol;
-# - the preconditioner (AMG hierarchy, Schur blocks) rebuilt at every third Jacobian, also
-#   across Newton solves and load steps (FGMRES always applies the current Jacobian);
+#   costs as much as 10-40 FGMRES iterations; a first one of 1e-3 cost 30 % more Krylov
+#   iterations for no fewer Newton ones); the SNES still stops at the same snes_rtol/atol;
+# - the preconditioner (AMG hierarchy, Schur blocks) rebuilt at the first Newton iteration
+#   of every solve and at every third Jacobian after it (FGMRES always applies the current
+#   Jacobian): one kept from the last solve's early iterates took 60-90 FGMRES iterations
+#   for a step's first system, most of the Krylov work (1262 -> 860 iterations over
+#   170-180 s at the same Newton count);
 # - GAMG with the rigid-body modes on u: 2-4x cheaper per V-cycle than BoomerAMG's
 #   defaults here, with as many iterations.
-_FAST = {"snes_ksp_ew": 1, "snes_ksp_ew_rtol0": 1e-3, "snes_ksp_ew_rtolmax": 1e-2,
-         "snes_lag_preconditioner": 3, "snes_lag_preconditioner_persists": 1}
+_FAST = {"snes_ksp_ew": 1, "snes_ksp_ew_rtol0": 1e-2, "snes_ksp_ew_rtolmax": 1e-2,
+         "snes_lag_preconditioner": 3, "snes_lag_preconditioner_persists": 0}
 # BoomerAMG for 3-D elasticity: HMIS coarsening, ext+i interpolation, strong threshold 0.5,
 # at most 4 interpolation weights per row, nodal (3-component) coarsening.
 _BOOMERAMG_ELASTICITY = {

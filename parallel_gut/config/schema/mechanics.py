@@ -210,7 +210,8 @@ class MechanicsConfig:
                                  min=1e-14, max=1e-2)
     zeta_factor: float = setting(0.1, "P1-P1 pressure stabilisation zeta = zeta_factor h^2 / mu "
                                  "(h: cell diameter) [-]", min=0.0, max=1e3)
-    quadrature_degree: int = setting(0, "quadrature degree of the mechanics forms; 0 = 2 (P1-P1) "
+    quadrature_degree: int = setting(0, "quadrature degree of the cell energy (the surface terms "
+                                     "take at least 2); 0 = 1 (P1-P1: F is constant per cell) "
                                      "or 4 (P2-P1)", min=0, max=10)
     omega_deg: float = setting(35.0, "angle of the collagen families d1, d2 from c, in the l-c "
                                "plane [deg] (choice: submucosal collagen at ~50-60 deg from l)",
