@@ -23,7 +23,6 @@ With one rank, the 2-rank rows come from ``mpirun -n 2`` of this module (``--wor
 from __future__ import annotations
 
 import dataclasses
-
 import json
 import os
 import subprocess

@@ -20,10 +20,10 @@ The q-equation is the paper's times -1, which makes the Jacobian symmetric,
 [[A, -B^T], [-B, -zeta L]]. The terms are added in this order (the order fixes the
 generated code, and so the round-off). The lumen pressure term is built only where
 ``mechanics.lumen_pressure_kPa`` is not 0: a term of zero pressure cost 11 % of every
-Jacobian on the coarse U-tube (tests/regression/jacobian_cost.py). The springs and the lumen pressure are the paper's
-model of the wall; an imposed pathology (:mod:`parallel_gut.pathology`: what a scene does to
-the wall from outside) brings its own terms through ``extra_terms``, so that this module
-names none.
+Jacobian on the coarse U-tube (tests/regression/jacobian_cost.py). The springs and the
+lumen pressure are the paper's model of the wall; an imposed pathology
+(:mod:`parallel_gut.pathology`: what a scene does to the wall from outside) brings its own
+terms through ``extra_terms``, so that this module names none.
 """
 from __future__ import annotations
 
@@ -60,8 +60,9 @@ class MechanicsForms:
 #: the energy's quadrature degree where ``mechanics.quadrature_degree`` is 0. P1-P1: one
 #: point per tetrahedron, where F is constant, so the pressure terms and the stabilisation
 #: are exact and only the P1 active strains and fibres are read at the centroid; against 4
-#: points the coupled answers move by 9e-4 (peak |u|) for a Jacobian 1.5x cheaper (bench
-#: mechanics-levers). P2-P1: degree 4, the accurate choice (2 is its cheaper one).
+#: points the coupled answers move by 9e-4 (peak |u|) for a Jacobian 1.4x cheaper (bench
+#: mechanics-levers, tests/regression/jacobian_cost.py). P2-P1: degree 4, the accurate
+#: choice (2 is its cheaper one).
 DEFAULT_QUADRATURE_DEGREE = {"P1-P1": 1, "P2-P1": 4}
 
 
