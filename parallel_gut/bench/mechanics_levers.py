@@ -16,7 +16,7 @@ switched back to what it replaced ("before: ..."):
 - ``ew-rtol0``: a first Eisenstat-Walker forcing term of 1e-3 instead of 1e-2;
 - ``newton-rtol``: Newton stopped at a residual reduction of 1e-9 instead of 1e-6 (the
   coarse preset's discretisation error in peak |u| is about 2 %);
-- ``before``: all of these at once, i.e. the default of session 14.
+- ``before``: all of these at once: f9abbe2's solver settings on today's code.
 
 The levers measured and not taken: ``jit`` (kernels compiled with ``-O3 -march=native``
 instead of dolfinx's ``-O2``), ``predictor`` (Newton started from the linear extrapolation
