@@ -3,8 +3,10 @@
     .venv/bin/python tests/regression/jacobian_cost.py [--set KEY=VALUE ...]
 
 prints the cells and dofs, the Jacobian assembly [s], the assembly of a mass matrix on the
-same mixed space (the insertion of the cell matrices with a trivial kernel) and the residual
-assembly, each the mean of 5 after one untimed call, for the mesentery scene."""
+same mixed space (the insertion of the cell matrices with a trivial kernel), the residual
+assembly, and the Jacobian's cell integrals alone, its facet integrals alone and each facet
+integral (by facet tag: mesh/tags.py) alone, each the mean of 5 after one untimed call, for
+the mesentery scene."""
 import sys
 import time
 
