@@ -174,7 +174,9 @@ def test_a_restart_from_the_checkpoint_continues_the_feedback_exactly(tmp_path):
     """MEF on with the deformed conduction: stopped at 1.5 s (the wall already deformed),
     written as a checkpoint (the coupling's ``coupling_mef_stretch``), read into a new build
     and continued to 2.5 s: the same states as the uninterrupted run, the stretches and the
-    stiffness too. (A stale diffusion operator after a stiffness change, the integrators'
+    stiffness too, to 1e-10: the mechanics stops at Newton's rtol 1e-9 from an inexact
+    (Eisenstat-Walker) Krylov path that a preconditioner built afresh at the restart changes
+    by a few 1e-12. (A stale diffusion operator after a stiffness change, the integrators'
     ``stiffness_changed`` left out, differs here by 1.4e-3.)"""
     keys = _mef(g_sac_1_s=5.0, deformed_conduction=True)
     whole = _coupled(keys, t_end=2.5)
@@ -189,9 +191,9 @@ def test_a_restart_from_the_checkpoint_continues_the_feedback_exactly(tmp_path):
     difference.axpy(-1.0, part.ep.K)
     assert difference.norm() == 0.0 and part.ep.K.norm() > 0.0   # the deformed stiffness back
     simulation.advance(fresh, t, 2.5)
-    assert np.max(np.abs(_state(fresh) - _state(whole))) <= 1e-12
+    assert np.max(np.abs(_state(fresh) - _state(whole))) <= 1e-10
     assert np.max(np.abs(fresh.coupling.feedback.stretch - whole.coupling.feedback.stretch)) \
-        <= 1e-12
+        <= 1e-10
 
 
 # --------------------------------------------------------------------------------------------
