@@ -181,7 +181,8 @@ def build(domain, cfg: MechanicsConfig, state, activation, fibres, material,
         R = R + adhesion_residual(rb.eta_adhesion_kPa_cm, adhesion, F,
                                   u if u_ref is None else u - u_ref, v, ds,
                                   rb.adhesion_on_lumen)
-    if cfg.lumen_pressure_kPa != 0.0:
+    with_lumen_pressure = cfg.lumen_pressure_kPa != 0.0
+    if with_lumen_pressure:
         R = R + lumen_pressure_residual(activation.lumen_pressure, F, v, ds, mesh)
     for terms in extra_terms:
         for term in terms(domain, F, u, v, ds):
@@ -192,4 +193,4 @@ def build(domain, cfg: MechanicsConfig, state, activation, fibres, material,
         residual=R, jacobian=ufl.derivative(R, state, dw),
         pressure_mass=pressure_mass(material.mu, ufl.split(dw)[1], q, dx),
         u=u, v=v, F=F, J=J, zeta=zeta, eta=eta, adhesion=adhesion, dx=dx, ds=ds,
-        lumen_pressure=cfg.lumen_pressure_kPa != 0.0)
+        lumen_pressure=with_lumen_pressure)

@@ -32,15 +32,16 @@ def t(f, n=5):
     f(); t0 = time.perf_counter()
     for _ in range(n): f()
     return (time.perf_counter() - t0) / n
-def jac():
-    A.zeroEntries(); fem.petsc.assemble_matrix(A, a); A.assemble()
-print("jacobian %.4f s" % t(jac))
+def into_A(form):
+    """Assembly of ``form`` into the Jacobian's matrix A (its pattern), as a callable."""
+    def assemble():
+        A.zeroEntries(); fem.petsc.assemble_matrix(A, form); A.assemble()
+    return assemble
+print("jacobian %.4f s" % t(into_A(a)))
 W = mech.state.function_space
 du, v = ufl.TrialFunction(W), ufl.TestFunction(W)
 simple = compat.form(ufl.inner(du, v) * ufl.dx(metadata={"quadrature_degree": 2}))
-def mass():
-    A.zeroEntries(); fem.petsc.assemble_matrix(A, simple); A.assemble()
-print("mass on W (insertion + trivial kernel) %.4f s" % t(mass))
+print("mass on W (insertion + trivial kernel) %.4f s" % t(into_A(simple)))
 L = compat.form(forms.residual)
 b = fem.petsc.create_vector(L)
 def res():
@@ -51,14 +52,9 @@ for kind in ("cell", "exterior_facet"):
     part = ufl.Form([i for i in forms.jacobian.integrals() if i.integral_type() == kind])
     if part.empty():
         continue
-    ap = compat.form(part)
-    def jp():
-        A.zeroEntries(); fem.petsc.assemble_matrix(A, ap); A.assemble()
-    print(f"jacobian, {kind} integrals only %.4f s" % t(jp))
+    print(f"jacobian, {kind} integrals only %.4f s" % t(into_A(compat.form(part))))
 for i in forms.jacobian.integrals():
     if i.integral_type() != "exterior_facet":
         continue
-    ap = compat.form(ufl.Form([i]))
-    def jp():
-        A.zeroEntries(); fem.petsc.assemble_matrix(A, ap); A.assemble()
-    print("  facet integral on", i.subdomain_id(), "%.4f s" % t(jp))
+    print("  facet integral on", i.subdomain_id(),
+          "%.4f s" % t(into_A(compat.form(ufl.Form([i])))))
