@@ -104,9 +104,9 @@ class LinearPart:
     of this linear problem on an operator 1e-10 off converges to the same solution) or K
     does (:meth:`invalidate`: the deformed wall's conduction, ``ep.mef``)."""
 
-    def __init__(self, ep: Electrophysiology):
-        self.M, self.K = ep.M, ep.K
-        self.J = ep.M.duplicate(copy=True)
+    def __init__(self, M: PETSc.Mat, K: PETSc.Mat):
+        self.M, self.K = M, K
+        self.J = M.duplicate(copy=True)
         self._shift = None
 
     def invalidate(self) -> None:

@@ -16,7 +16,8 @@ Semi-discretisation: consistent P1 mass matrix M, stiffness K, and the reaction 
 at the nodes ("interpolated reaction"): M dU/dt + K U = M R(U). I_stim is nodal too, with
 weights that integrate the stimulated region exactly (:mod:`parallel_gut.ep.stimulus`).
 This module holds the model (state, nodal parameters, M, K, R and dR/dU); every time
-integrator of :mod:`parallel_gut.ep.integrators` solves this same ODE system.
+integrator of :mod:`parallel_gut.ep.integrators` solves this same ODE system; M and K of
+the two potentials alone (``M_potentials``, ``K_potentials``) serve a diffusion step.
 """
 from __future__ import annotations
 
@@ -34,6 +35,8 @@ from parallel_gut.mesh.tags import ZONE_ID
 from parallel_gut.solvers.objects import destroy
 
 FIELDS = ("smc_potential", "smc_recovery", "icc_potential", "icc_recovery")
+#: the fields that diffuse (columns of the (n, 4) state): M_potentials, K_potentials hold them
+POTENTIALS = (0, 2)
 
 
 class Electrophysiology:
@@ -107,6 +110,10 @@ class Electrophysiology:
         K0.assemble()
         self.M = _kron_components(self.M0, np.ones(4))
         self.K = _kron_components(K0, self._diffusivities())
+        # the two potentials alone (u_s, u_i interleaved): the recovery variables do not
+        # diffuse, so a diffusion step leaves them as they are and need not carry them
+        self.M_potentials = _kron_components(self.M0, np.ones(2))
+        self.K_potentials = _kron_components(K0, self._diffusivities()[list(POTENTIALS)])
         destroy(K0)
 
     def _diffusivities(self) -> np.ndarray:
@@ -121,9 +128,12 @@ class Electrophysiology:
         integrators hold it): the integrator must be told (``stiffness_changed``)."""
         K0 = fem.petsc.assemble_matrix(scalar_stiffness_form)
         K0.assemble()
+        same = PETSc.Mat.Structure.SAME_NONZERO_PATTERN
         K = _kron_components(K0, self._diffusivities())
-        K.copy(self.K, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
-        destroy(K0, K)
+        K.copy(self.K, structure=same)
+        K2 = _kron_components(K0, self._diffusivities()[list(POTENTIALS)])
+        K2.copy(self.K_potentials, structure=same)
+        destroy(K0, K, K2)
 
     # ----------------------------------------------------------------------------------------
     def owned(self, vec_or_array) -> np.ndarray:

@@ -2,6 +2,9 @@
 
 Half a step of nodal RK4 reaction, one step of a PETSc TS for the diffusion (Crank-Nicolson
 by default, its linear operator set up once per step size), half a step of reaction. The
+diffusion step carries the two potentials only: the recovery variables do not diffuse, so
+it leaves them exactly as they are (the TS of all four fields cost twice the Krylov work
+to reproduce them to its tolerance). The
 reaction half-steps are sub-stepped where the state is too stiff for one RK4 step
 (:mod:`parallel_gut.ep.stiffness`). ``bench ep-work-precision`` measured this scheme the
 cheapest at 1 % activation-time error (docs/ep.md). PETSc options under ``-ep_split_``.
@@ -13,7 +16,7 @@ import math
 from petsc4py import PETSc
 
 from parallel_gut.ep.integrator_base import IntegratorBase, LinearPart, make_ts
-from parallel_gut.ep.model import FIELDS, Electrophysiology
+from parallel_gut.ep.model import FIELDS, POTENTIALS, Electrophysiology
 from parallel_gut.ep.stiffness import (MAX_REACTION_SUBSTEPS, REACTION_SAFETY, RK4_REAL_LIMIT,
                                        first_nonfinite_field, reaction_stiffness, state_note)
 from parallel_gut.failures import NumericalFailure
@@ -36,9 +39,10 @@ class StrangIntegrator(IntegratorBase):
         options.set_defaults(prefix, {"ts_type": "cn", "ts_adapt_type": "none",
                                       "ksp_type": "cg", "ksp_rtol": 1e-10})
         self.ts = ts = make_ts(ep.domain.comm, prefix, self.dt)
-        self.linear = linear = LinearPart(ep)
+        self.linear = linear = LinearPart(ep.M_potentials, ep.K_potentials)
+        self.potentials = ep.M_potentials.createVecRight()   # (u_s, u_i) per node
         ts.setProblemType(PETSc.TS.ProblemType.LINEAR)
-        ts.setIFunction(linear.ifunction, self.x.duplicate())
+        ts.setIFunction(linear.ifunction, self.potentials.duplicate())
         ts.setIJacobian(linear.ijacobian, linear.J, linear.J)
         ts.setFromOptions()
         self.diffusion_ts_type = ts.getType()
@@ -114,29 +118,38 @@ class StrangIntegrator(IntegratorBase):
         comm = ep.domain.comm
         U, rho = self._react_stable(self.t, ep.owned(self.x).copy(), 0.5 * dt,
                                     self._start_stiffness())
-        self.x.array[:] = U.ravel()
+        potentials = self.potentials.array.reshape(-1, len(POTENTIALS))
+        potentials[:] = U[:, POTENTIALS]
         self.ts.setTime(self.t)
         self.ts.setTimeStep(dt)
         self.ts.setMaxTime(self.t + dt)
         self.ts.setStepNumber(0)
         try:
-            self.ts.solve(self.x)
+            self.ts.solve(self.potentials)
         except PETSc.Error as err:
+            self._keep_potentials(U)   # the state the messages describe
             raise NumericalFailure(
                 f"ep: the diffusion step from t = {self.t:g} s failed (PETSc error {err.ierr}); "
                 f"state: {state_note(ep, self.x, comm)}", step="ep", time_s=self.t + dt,
                 quantity=first_nonfinite_field(comm, ep.owned(self.x))) from None
         if self.ts.getConvergedReason() < 0:
+            self._keep_potentials(U)
             raise NumericalFailure(
                 f"ep: the diffusion step from t = {self.t:g} s failed (TS converged reason "
                 f"{self.ts.getConvergedReason()})", step="ep", time_s=self.t + dt,
                 quantity=first_nonfinite_field(comm, ep.owned(self.x)))
         self.linear_its += self.ts.getKSPIterations()
-        U, rho = self._react_stable(self.t + 0.5 * dt, ep.owned(self.x).copy(), 0.5 * dt, rho)
+        self._keep_potentials(U)
+        U, rho = self._react_stable(self.t + 0.5 * dt, U, 0.5 * dt, rho)
         self.x.array[:] = U.ravel()
         self.t += dt
         self._stiffness_at = (self.t, rho)
         self._post_step(self.t)
+
+    def _keep_potentials(self, U) -> None:
+        """The diffusion step's potentials into the (n, 4) state U and into x."""
+        U[:, POTENTIALS] = self.potentials.array_r.reshape(-1, len(POTENTIALS))
+        self.x.array[:] = U.ravel()
 
     def _advance_to(self, t_end: float) -> None:
         while self.t < t_end - 1e-12:

@@ -49,7 +49,7 @@ class TSIntegrator(IntegratorBase):
         if self.ts_type == PETSc.TS.Type.ARKIMEX:
             # Diffusion implicit (a constant SPD operator), reaction explicit.
             options.set_defaults(prefix, {"ksp_type": "cg"})
-            self.linear = linear = LinearPart(ep)
+            self.linear = linear = LinearPart(ep.M, ep.K)
             self.J = linear.J
             ts.setProblemType(PETSc.TS.ProblemType.LINEAR)
             ts.setIFunction(linear.ifunction, self.x.duplicate())
