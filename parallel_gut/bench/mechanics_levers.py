@@ -16,6 +16,8 @@ switched back to what it replaced ("before: ..."):
 - ``ew-rtol0``: a first Eisenstat-Walker forcing term of 1e-3 instead of 1e-2;
 - ``newton-rtol``: Newton stopped at a residual reduction of 1e-9 instead of 1e-6 (the
   coarse preset's discretisation error in peak |u| is about 2 %);
+- ``gamg-cycle``: GAMG's smoothed aggregation and four Chebyshev sweeps per level on the
+  displacement block instead of plain aggregation and two sweeps;
 - ``before``: all of these at once: f9abbe2's solver settings on today's code.
 
 The levers measured and not taken: ``jit`` (kernels compiled with ``-O3 -march=native``
@@ -55,13 +57,16 @@ DEFAULT = ("default", None, [], {})
 BEFORE = {"quadrature": (["mechanics.quadrature_degree=2"], {}),
           "pc-persists": ([], {"mech_snes_lag_preconditioner_persists": "1"}),
           "ew-rtol0": ([], {"mech_snes_ksp_ew_rtol0": "1e-3"}),
-          "newton-rtol": (["mechanics.newton_rtol=1e-9"], {})}
+          "newton-rtol": (["mechanics.newton_rtol=1e-9"], {}),
+          "gamg-cycle": ([], {"mech_fieldsplit_u_pc_gamg_agg_nsmooths": "1",
+                              "mech_fieldsplit_u_mg_levels_ksp_max_it": "4"})}
 RUNS = [
     DEFAULT,
     ("before: quadrature degree 2", "quadrature", *BEFORE["quadrature"]),
     ("before: PC kept across solves", "pc-persists", *BEFORE["pc-persists"]),
     ("before: EW rtol0 1e-3", "ew-rtol0", *BEFORE["ew-rtol0"]),
     ("before: Newton rtol 1e-9", "newton-rtol", *BEFORE["newton-rtol"]),
+    ("before: smoothed aggregation, 4 sweeps", "gamg-cycle", *BEFORE["gamg-cycle"]),
     ("default (repeat)", None, [], {}),
     ("jit -O3 -march=native", "jit", [], O3),
     ("predictor linear", "predictor", ["mechanics.predictor=linear"], {}),

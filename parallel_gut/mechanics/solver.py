@@ -41,6 +41,13 @@ _GAMG = {"fieldsplit_u_pc_type": "gamg", "fieldsplit_u_pc_gamg_type": "agg",
          "fieldsplit_u_pc_gamg_threshold": 0.01, "fieldsplit_u_pc_gamg_square_graph": 1,
          "fieldsplit_u_mg_levels_ksp_type": "chebyshev",
          "fieldsplit_u_mg_levels_pc_type": "jacobi", "fieldsplit_u_mg_levels_ksp_max_it": 4}
+# The default's V-cycle on u: plain (unsmoothed) aggregation and two Chebyshev sweeps per
+# level. Smoothed prolongators made the coarse operators' Galerkin products (MatPtAP) 17 %
+# of the coarse window's mechanics; unsmoothed ones and half the sweeps cost 45 % more
+# FGMRES iterations for a 1.2-1.3x cheaper mechanics (bench mechanics-levers: "before:
+# smoothed aggregation").
+_GAMG_CHEAP_CYCLE = {"fieldsplit_u_pc_gamg_agg_nsmooths": 0,
+                     "fieldsplit_u_mg_levels_ksp_max_it": 2}
 # The fast Newton-Krylov loop (``bench mechanics-solvers`` measures each part with and
 # without on the coarse mesentery window; docs/mechanics.md):
 # - inexact Newton: Eisenstat-Walker forcing terms, starting at and capped at 1e-2
@@ -78,7 +85,7 @@ DIRECT_LU = {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type"
              "mat_mumps_icntl_14": 50}
 SOLVER_OPTIONS = {
     "direct": DIRECT_LU,
-    "fieldsplit": {**_SCHUR, **_GAMG, **_FAST},
+    "fieldsplit": {**_SCHUR, **_GAMG, **_GAMG_CHEAP_CYCLE, **_FAST},
     "fieldsplit-boomeramg": {**_SCHUR, **_BOOMERAMG_ELASTICITY, **_FAST},
     "fieldsplit-gamg": {**_SCHUR, **_GAMG},
     # the default until issue 11: BoomerAMG with its defaults (the mesh-robust one in our
