@@ -164,3 +164,34 @@ def test_integrated_stimulus_one_and_two_ranks_agree():
                                                  [1.0, 2.0, 4.0], overrides)
     assert np.all(np.isfinite(serial))
     assert np.allclose(parallel, serial, rtol=0, atol=1e-8), (parallel - serial)
+
+
+def test_the_splitting_diffuses_the_potentials_and_leaves_the_recovery_variables():
+    """The Strang step's diffusion carries only the two potentials. With the reaction
+    switched off, one step must be a Crank-Nicolson step of M x' + K x = 0 for u_s and u_i
+    (solved here independently with scipy on the scalar P1 matrices, D_s and D_i apart)
+    and leave v_s, v_i exactly as they were."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+    cfg = config.load("ep-cable", ["geometry.slab.cells_along=20", "ep.dt_s=0.05"])
+    ep = Electrophysiology(mesh.build(cfg.geometry, MPI.COMM_SELF), cfg.ep)
+    ep.reaction = lambda t, U: np.zeros_like(U)
+    rng = np.random.default_rng(1)
+    U0 = rng.uniform(-0.2, 1.0, (ep.n_owned, 4))
+    ep.set_state(U0)
+    integrator = make_integrator(ep)
+    integrator.advance(cfg.ep.dt_s)
+    U1 = ep.owned(integrator.x)
+    assert np.array_equal(U1[:, [1, 3]], U0[:, [1, 3]])
+
+    def scipy_matrix(A):
+        indptr, indices, values = A.getValuesCSR()
+        return sp.csr_matrix((values, indices, indptr), shape=A.getSize())
+    M = scipy_matrix(ep.M0)
+    stiffness = scipy_matrix(ep.K)[0::4, 0::4] / cfg.ep.smc.diffusivity_cm2_s  # zone factor
+    half = 0.5 * cfg.ep.dt_s
+    for field, D in ((0, cfg.ep.smc.diffusivity_cm2_s), (2, cfg.ep.icc.diffusivity_cm2_s)):
+        K = D * stiffness
+        expected = spla.spsolve((M + half * K).tocsc(), (M - half * K) @ U0[:, field])
+        assert np.max(np.abs(expected - U0[:, field])) > 1e-4   # it diffused
+        assert np.allclose(U1[:, field], expected, rtol=0, atol=1e-9), field
