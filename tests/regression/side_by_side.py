@@ -13,7 +13,9 @@ each side first compiles its kernels and stores its EP warm-up. Extra CLI argume
 ``--baseline-args`` to the baseline.
 
 Writes ``docs/bench/<name>.json`` (every run's phases and answers, the ratios of the means)
-and ``<name>.png``; prints one line per run and the ratios.
+and ``<name>.png``; prints one line per run and the ratios. An EP-only scene (``--scene
+ep-tube``) has no mechanics phase: its runs compare the EP and the whole run, with the EP's
+CG iterations and first activation times as its answers.
 """
 from __future__ import annotations
 
@@ -46,11 +48,13 @@ def _run(checkout: Path, scene: str, ranks: int, args: list[str], out: Path, env
     summary = json.loads((out / "summary.json").read_text())
     phases, results = summary["phases"], summary["results"]
     mech = results.get("mechanics", {})
-    return {"mechanics_wall_s": phases["mechanics"]["wall_s"],
+    activation = [p.get("first_activation_s") for p in results.get("probes", [])]
+    return {"mechanics_wall_s": phases.get("mechanics", {}).get("wall_s", 0.0),   # EP scenes: 0
             "ep_wall_s": phases["ep"]["wall_s"], "total_wall_s": phases["total"]["wall_s"],
             "newton_its": mech.get("newton_its"), "krylov_its": mech.get("krylov_its"),
             "cutbacks": mech.get("cutbacks"), "dofs": mech.get("dofs"),
-            **{k: results.get(k) for k in ANSWERS}}
+            "ep_linear_its": results.get("ep", {}).get("linear_its"),
+            "first_activation_s": activation, **{k: results.get(k) for k in ANSWERS}}
 
 
 def main(argv=None) -> int:
@@ -88,19 +92,21 @@ def main(argv=None) -> int:
                 runs[side].append(row)
                 print(f"{side:8s} {k}: mechanics {row['mechanics_wall_s']:7.1f} s  EP "
                       f"{row['ep_wall_s']:6.1f} s  total {row['total_wall_s']:7.1f} s  Newton "
-                      f"{row['newton_its']}  peak |u| {row['peak_displacement_cm']:.5f} cm  "
-                      f"volume defect {row['peak_volume_defect']}", flush=True)
+                      f"{row['newton_its']}  peak |u| {row['peak_displacement_cm']} cm  "
+                      f"volume defect {row['peak_volume_defect']}  EP CG "
+                      f"{row['ep_linear_its']}", flush=True)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     mean = {side: {key: float(np.mean([r[key] for r in rows]))
                    for key in ("mechanics_wall_s", "ep_wall_s", "total_wall_s")}
             for side, rows in runs.items()}
-    ratios = {key: mean["baseline"][key] / mean["current"][key] for key in mean["current"]}
+    ratios = {key: mean["baseline"][key] / mean["current"][key] if mean["current"][key] else None
+              for key in mean["current"]}
     result = {"scene": opts.scene, "ranks": opts.ranks, "pairs": opts.pairs,
               "commits": commits, "args": {s: a for s, (_, a) in sides.items()},
               "runs": runs, "mean": mean, "speedup_baseline_over_current": ratios}
     print("speed-up (baseline / current): " + ", ".join(
-        f"{k.removesuffix('_wall_s')} {v:.2f}x" for k, v in ratios.items()))
+        f"{k.removesuffix('_wall_s')} {v:.2f}x" for k, v in ratios.items() if v))
     out = HERE / "docs" / "bench"
     (out / f"{opts.name}.json").write_text(json.dumps(result, indent=1) + "\n")
     _figure(result, out / f"{opts.name}.png")
@@ -111,8 +117,10 @@ def _figure(result: dict, path: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4), layout="constrained")
-    for ax, key in zip(axes, ("mechanics_wall_s", "ep_wall_s", "total_wall_s")):
+    keys = [k for k in ("mechanics_wall_s", "ep_wall_s", "total_wall_s")
+            if result["speedup_baseline_over_current"][k]]
+    fig, axes = plt.subplots(1, len(keys), figsize=(4.4 * len(keys), 4), layout="constrained")
+    for ax, key in zip(axes, keys):
         for x, (side, rows) in enumerate(result["runs"].items()):
             values = [r[key] for r in rows]
             ax.scatter([x] * len(values), values, label=f"{side} ({result['commits'][side]})")
