@@ -195,8 +195,9 @@ class MechanicsConfig:
     element: str = setting("P1-P1", "u-p element pair: 'P1-P1' (stabilised) or 'P2-P1' "
                            "(Taylor-Hood)", choices=("P1-P1", "P2-P1"))
     linear_solver: str = setting("fieldsplit", "default linear solver (PETSc options -mech_* "
-                                 "override it): 'fieldsplit' (Schur complement: GAMG on u, "
-                                 "pressure mass on S, preconditioner rebuilt every 3rd Jacobian, "
+                                 "override it): 'fieldsplit' (Schur complement: GAMG on u with "
+                                 "plain aggregation and two Chebyshev sweeps, pressure mass on "
+                                 "S, preconditioner rebuilt at each solve and every 3rd Jacobian, "
                                  "Eisenstat-Walker tolerances), 'fieldsplit-boomeramg' (the same "
                                  "with BoomerAMG for elasticity), 'fieldsplit-gamg' (GAMG, "
                                  "rebuilt every iteration, FGMRES to 1e-8), 'fieldsplit-legacy' "
