@@ -5,10 +5,8 @@ over the coupled-convergence ladder's window (its first 11 s, the first proximal
 contraction with contact events), at one penalised problem (K0 = E / 0.14665 cm on every
 run, as in the ladder), contact facets at 0.714 h as in the scene. Each element runs over
 mesh sizes, in one bench run so that the wall times compare side by side; the reference is
-``REFERENCE``: P2-P1 at 0.2 cm with 0.07 cm contact facets (the finest run this machine
-makes in about half an hour; its contact facets are not at 0.714 h, so it is not a level of
-the ladder), and where the three finest P2-P1 levels of the ladder are monotone a
-Richardson estimate says how far they, and so the reference, are from the limit. The figures are those of
+the finest P2-P1 run, and where its three finest P2-P1 levels are monotone a Richardson
+estimate says how far the reference itself is from the limit. The figures are those of
 ``bench coupled-convergence`` (:func:`~parallel_gut.bench.coupled_convergence.quantities`):
 peak |u|, |u|(t) at the paper's probes, the smallest gap, the peak contact pressure and
 force, the contact force history, the first activation, the wave delay, and the volume
@@ -43,9 +41,6 @@ SCENE = "mesentery"
 POINTS = (("P1-P1", 0.35), ("P1-P1", 0.25), ("P1-P1", 0.2),
           ("P2-P1", 0.6), ("P2-P1", 0.5), ("P2-P1", 0.35), ("P2-P1", 0.25))
 QUICK_POINTS = (("P1-P1", 0.5), ("P2-P1", 0.6))
-#: (element, mesh size [cm]) of the reference, and its contact facets [cm]
-REFERENCE = ("P2-P1", 0.2)
-REFERENCE_CONTACT_CM = 0.07
 #: (element, mesh size [cm], wall layers, zeta_factor) of the structured tubes
 #: (geometry.tube.wall_layers, mesh/layered_u_tube.py): what the layers through the wall buy
 LAYERED = (("P1-P1", 0.35, 2, 0.1), ("P1-P1", 0.35, 4, 0.1), ("P1-P1", 0.35, 4, 0.01),
@@ -54,20 +49,13 @@ LAYERED = (("P1-P1", 0.35, 2, 0.1), ("P1-P1", 0.35, 4, 0.1), ("P1-P1", 0.35, 4, 
 ELEMENT_SETS = {"P1-P1": (), "P2-P1": ("mechanics.quadrature_degree=2",)}
 
 
-def _contact_size(point: tuple) -> float:
-    """A run's contact facet size [cm]: 0.714 h, as in the scene, but for the reference."""
-    return REFERENCE_CONTACT_CM if tuple(point) == REFERENCE else round(
-        CONTACT_RATIO * point[1], 3)
-
-
 def _sets(element: str, h: float, quick: bool, layers: int = 0, zeta: float = 0.1
           ) -> list[str]:
     warmup = 20.0 if quick else config.load(SCENE, []).warmup.duration_s
     window = 4.0 if quick else WINDOW_S
     return [f"warmup.duration_s={warmup:g}", f"time.end_time_s={warmup + window:g}",
             f"geometry.tube.mesh_size_cm={h:g}",
-            f"geometry.tube.contact_mesh_size_cm="
-            f"{_contact_size((element, h) if not layers else (element, h, layers)):g}",
+            f"geometry.tube.contact_mesh_size_cm={round(CONTACT_RATIO * h, 3):g}",
             f"geometry.tube.wall_layers={layers}", f"mechanics.zeta_factor={zeta:g}",
             f"mechanics.element={element}", *ELEMENT_SETS[element],
             f"contact.penalty_length_cm={PENALTY_LENGTH_CM:g}", "output.fields=false"]
@@ -76,9 +64,7 @@ def _sets(element: str, h: float, quick: bool, layers: int = 0, zeta: float = 0.
 def _name(element: str, h: float, layers: int = 0, zeta: float = 0.1) -> str:
     """The run's folder and label (the gmsh runs keep their earlier names)."""
     return (f"{element}-h{h:g}" + (f"-L{layers}" if layers else "")
-            + (f"-zeta{zeta:g}" if zeta != 0.1 else "")
-            + (f"-c{REFERENCE_CONTACT_CM:g}" if (element, h) == REFERENCE and not layers
-               else ""))
+            + (f"-zeta{zeta:g}" if zeta != 0.1 else ""))
 
 
 def _run(point: tuple, comm, quick: bool) -> Path:
@@ -104,7 +90,7 @@ def run(out_dir, comm, quick: bool = False) -> dict:
     out = prepare(out_dir, comm)
     points = QUICK_POINTS if quick else POINTS
     q = {}
-    for point in (*points, *(() if quick else (*LAYERED, REFERENCE))):
+    for point in (*points, *(() if quick else LAYERED)):
         folder = _run(point, comm, quick)
         q[point] = v = quantities(folder)
         v.update(_window_times(folder))
@@ -112,11 +98,11 @@ def run(out_dir, comm, quick: bool = False) -> dict:
             print(f"bench work-precision-coupled: {_name(*point)}: peak |u| "
                   f"{v['peak_displacement']:.4f} cm, volume defect {v['volume_defect']:.4f}, "
                   f"wall {v['wall_s']:.0f} s", flush=True)
-    reference = [p for p in points if p[0] == "P2-P1"][-1] if quick else REFERENCE
+    reference = [p for p in points if p[0] == "P2-P1"][-1]
     ref = q[reference]
     runs = [{"element": p[0], "mesh_size_cm": p[1], "wall_layers": (p[2:] or (0,))[0],
              "zeta_factor": (p[3:] or (0.1,))[0],
-             "contact_mesh_size_cm": _contact_size(p),
+             "contact_mesh_size_cm": round(CONTACT_RATIO * p[1], 3),
              "dofs": v["dofs"], "wall_s": v["wall_s"], "mechanics_s": v["mechanics_s"],
              "krylov_s": v["krylov_s"], "peak_rss_MiB": v["peak_rss_MiB"],
              "newton_its": v["newton_its"], "values": {k: v[k] for k in SCALARS},
@@ -131,11 +117,10 @@ def run(out_dir, comm, quick: bool = False) -> dict:
             if all(v is not None for v in vals):
                 rich[key] = richardson(vals, p2[1] / p2[2])
     data = {"scene": SCENE, "window_s": ref["window_s"], "points": [list(p) for p in points],
-            "reference": {"element": reference[0], "mesh_size_cm": reference[1],
-                          "contact_mesh_size_cm": _contact_size(reference)},
+            "reference": {"element": reference[0], "mesh_size_cm": reference[1]},
             "penalty_length_cm": PENALTY_LENGTH_CM, "qois": list(QOIS), "runs": runs,
             "richardson_p2": rich,
-            "note": "errors relative to the reference run (the volume defect: its own "
+            "note": "errors relative to the finest P2-P1 run (the volume defect: its own "
                     "value, 0 for an incompressible wall); one penalised problem (K0 = E / "
                     "penalty_length_cm); P2-P1 at quadrature degree 2; wall times of one "
                     "bench run on this machine (2 cores), without the EP warm-up (made once "
@@ -176,6 +161,6 @@ def _figure(runs):
         ax.set_title(key.replace("_", " ") + (" (value)" if key in values else ""), fontsize=9)
         ax.set_xlabel("wall time of the window [s]")
     for ax in axes[:, 0]:
-        ax.set_ylabel("relative error against the reference")
+        ax.set_ylabel("relative error against the finest P2-P1")
     axes.ravel()[len(keys) - 1].legend(fontsize=7, loc="best")   # every series has a value
     return fig
