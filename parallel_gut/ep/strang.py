@@ -3,10 +3,9 @@
 Half a step of nodal RK4 reaction, one step of a PETSc TS for the diffusion (Crank-Nicolson
 by default, its linear operator set up once per step size), half a step of reaction. The
 diffusion step carries the two potentials only: the recovery variables do not diffuse, so
-it leaves them exactly as they are (the TS of all four fields cost twice the Krylov work
-to reproduce them to its tolerance). The
-reaction half-steps are sub-stepped where the state is too stiff for one RK4 step
-(:mod:`parallel_gut.ep.stiffness`). ``bench ep-work-precision`` measured this scheme the
+it leaves them exactly as they are (a TS of all four fields did twice the Krylov work to
+reproduce them to its tolerance). The reaction half-steps are sub-stepped where the state
+is too stiff for one RK4 step (:mod:`parallel_gut.ep.stiffness`). ``bench ep-work-precision`` measured this scheme the
 cheapest at 1 % activation-time error (docs/ep.md). PETSc options under ``-ep_split_``.
 """
 from __future__ import annotations
