@@ -109,12 +109,16 @@ class Electrophysiology:
             self.diffusivity_factor * ufl.inner(ufl.grad(u), ufl.grad(w)) * dx))
         K0.assemble()
         self.M = _kron_components(self.M0, np.ones(4))
-        self.K = _kron_components(K0, self._diffusivities())
         # the two potentials alone (u_s, u_i interleaved): the recovery variables do not
         # diffuse, so a diffusion step leaves them as they are and need not carry them
-        self.M_potentials = _kron_components(self.M0, np.ones(2))
-        self.K_potentials = _kron_components(K0, self._diffusivities()[list(POTENTIALS)])
+        self.M_potentials = _kron_components(self.M0, np.ones(len(POTENTIALS)))
+        self.K, self.K_potentials = self._stiffnesses(K0)
         destroy(K0)
+
+    def _stiffnesses(self, K0: PETSc.Mat) -> tuple[PETSc.Mat, PETSc.Mat]:
+        """K of the four fields and of the two potentials from the scalar stiffness K0."""
+        D = self._diffusivities()
+        return _kron_components(K0, D), _kron_components(K0, D[list(POTENTIALS)])
 
     def _diffusivities(self) -> np.ndarray:
         cfg = self.cfg
@@ -129,11 +133,10 @@ class Electrophysiology:
         K0 = fem.petsc.assemble_matrix(scalar_stiffness_form)
         K0.assemble()
         same = PETSc.Mat.Structure.SAME_NONZERO_PATTERN
-        K = _kron_components(K0, self._diffusivities())
+        K, K_potentials = self._stiffnesses(K0)
         K.copy(self.K, structure=same)
-        K2 = _kron_components(K0, self._diffusivities()[list(POTENTIALS)])
-        K2.copy(self.K_potentials, structure=same)
-        destroy(K0, K, K2)
+        K_potentials.copy(self.K_potentials, structure=same)
+        destroy(K0, K, K_potentials)
 
     # ----------------------------------------------------------------------------------------
     def owned(self, vec_or_array) -> np.ndarray:

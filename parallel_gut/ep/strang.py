@@ -5,8 +5,9 @@ by default, its linear operator set up once per step size), half a step of react
 diffusion step carries the two potentials only: the recovery variables do not diffuse, so
 it leaves them exactly as they are (a TS of all four fields did twice the Krylov work to
 reproduce them to its tolerance). The reaction half-steps are sub-stepped where the state
-is too stiff for one RK4 step (:mod:`parallel_gut.ep.stiffness`). ``bench ep-work-precision`` measured this scheme the
-cheapest at 1 % activation-time error (docs/ep.md). PETSc options under ``-ep_split_``.
+is too stiff for one RK4 step (:mod:`parallel_gut.ep.stiffness`). ``bench
+ep-work-precision`` measured this scheme the cheapest at 1 % activation-time error
+(docs/ep.md). PETSc options under ``-ep_split_``.
 """
 from __future__ import annotations
 
@@ -126,29 +127,28 @@ class StrangIntegrator(IntegratorBase):
         try:
             self.ts.solve(self.potentials)
         except PETSc.Error as err:
-            self._keep_potentials(U)   # the state the messages describe
+            self.x.array[:] = self._take_potentials(U).ravel()   # the state the messages read
             raise NumericalFailure(
                 f"ep: the diffusion step from t = {self.t:g} s failed (PETSc error {err.ierr}); "
                 f"state: {state_note(ep, self.x, comm)}", step="ep", time_s=self.t + dt,
                 quantity=first_nonfinite_field(comm, ep.owned(self.x))) from None
         if self.ts.getConvergedReason() < 0:
-            self._keep_potentials(U)
+            self.x.array[:] = self._take_potentials(U).ravel()
             raise NumericalFailure(
                 f"ep: the diffusion step from t = {self.t:g} s failed (TS converged reason "
                 f"{self.ts.getConvergedReason()})", step="ep", time_s=self.t + dt,
                 quantity=first_nonfinite_field(comm, ep.owned(self.x)))
         self.linear_its += self.ts.getKSPIterations()
-        self._keep_potentials(U)
-        U, rho = self._react_stable(self.t + 0.5 * dt, U, 0.5 * dt, rho)
+        U, rho = self._react_stable(self.t + 0.5 * dt, self._take_potentials(U), 0.5 * dt, rho)
         self.x.array[:] = U.ravel()
         self.t += dt
         self._stiffness_at = (self.t, rho)
         self._post_step(self.t)
 
-    def _keep_potentials(self, U) -> None:
-        """The diffusion step's potentials into the (n, 4) state U and into x."""
+    def _take_potentials(self, U):
+        """The (n, 4) state U with the diffusion step's potentials put in (in place)."""
         U[:, POTENTIALS] = self.potentials.array_r.reshape(-1, len(POTENTIALS))
-        self.x.array[:] = U.ravel()
+        return U
 
     def _advance_to(self, t_end: float) -> None:
         while self.t < t_end - 1e-12:
