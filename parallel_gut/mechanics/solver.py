@@ -44,8 +44,8 @@ _GAMG = {"fieldsplit_u_pc_type": "gamg", "fieldsplit_u_pc_gamg_type": "agg",
 # The default's V-cycle on u: plain (unsmoothed) aggregation and two Chebyshev sweeps per
 # level. Smoothed prolongators made the coarse operators' Galerkin products (MatPtAP) 17 %
 # of the coarse window's mechanics; unsmoothed ones and half the sweeps cost 45 % more
-# FGMRES iterations for a 1.2-1.3x cheaper mechanics (bench mechanics-levers: "before:
-# smoothed aggregation").
+# FGMRES iterations for a cheaper mechanics: 1.31x over 170-180 s, 1.15x over the window
+# (bench mechanics-levers: "before: smoothed aggregation, 4 sweeps"; docs/mechanics.md).
 _GAMG_CHEAP_CYCLE = {"fieldsplit_u_pc_gamg_agg_nsmooths": 0,
                      "fieldsplit_u_mg_levels_ksp_max_it": 2}
 # The fast Newton-Krylov loop (``bench mechanics-solvers`` measures each part with and
