@@ -125,12 +125,14 @@ def test_sigterm_to_the_rank_inside_the_warm_up(tmp_path):
 
 @pytest.mark.slow
 def test_a_second_signal_aborts_at_once_and_the_last_checkpoint_restarts(tmp_path):
-    """Coupled steps of 80 EP steps: the second SIGTERM comes while the run is still
-    finishing its step after the first, and ends the process; the checkpoint of t = 8 s
-    stays readable and a restart from it runs to the end."""
+    """Coupled steps of 160 EP steps of 0.05 s: the second SIGTERM comes while the run is
+    still finishing its step after the first, and ends the process; the checkpoint of
+    t = 8 s stays readable and a restart from it runs to the end. (With 80 steps of 0.1 s
+    the EP, 1.5x faster since its diffusion carries the potentials alone, finished the step
+    and wrote the t = 16 s checkpoint inside the signals' 0.3 s.)"""
     args = ["ep-tube", "--set", "time.end_time_s=24", "--set", "time.output_interval_s=8",
-            "--set", "coupling.mechanics_every=80", "--set", "checkpoint.interval_s=8",
-            "--set", "output.fields=false"]
+            "--set", "ep.dt_s=0.05", "--set", "coupling.mechanics_every=160",
+            "--set", "checkpoint.interval_s=8", "--set", "output.fields=false"]
     out = tmp_path / "run"
     status, _, err, _ = _run_and_signal([*args, "--out", str(out)], tmp_path,
                                         signal.SIGTERM, second_after=0.3)
