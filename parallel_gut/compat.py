@@ -219,3 +219,28 @@ def meshtags_from_input(mesh, dim: int, entities: np.ndarray, values: np.ndarray
     mesh.topology.create_connectivity(dim, mesh.topology.dim)
     return dolfinx.mesh.meshtags_from_entities(mesh, dim, adjacency,
                                                local_values.astype(np.int32, copy=False))
+
+
+def form_kernels(form) -> list:
+    """``[(integral type, subdomain id, tabulate_tensor address, needs facet permutations)]``
+    of a compiled form's integrals (type 0 cell, 1 exterior facet, 2 interior facet): the
+    generated UFCx struct lists them by type through functions in 0.5.2 and through one
+    offset table in 0.9."""
+    import cffi
+    address = cffi.FFI().cast
+    ufcx = form.ufcx_form
+    if NEW_API:  # pragma: no cover - exercised inside the Debian 13 root
+        offsets = ufcx.form_integral_offsets
+        found = [(t, ufcx.form_integral_ids[i], ufcx.form_integrals[i])
+                 for t in range(3) for i in range(offsets[t], offsets[t + 1])]
+    else:
+        found = [(t, ufcx.integral_ids(t)[i], ufcx.integrals(t)[i])
+                 for t in range(3) for i in range(ufcx.num_integrals(t))]
+    return [(t, int(i), int(address("uintptr_t", integral.tabulate_tensor_float64)),
+             bool(integral.needs_facet_permutations)) for t, i, integral in found]
+
+
+def form_cpp(form):
+    """The C++ form (whose ``domains``, ``integral_ids`` and packing the assemblers use): 0.9
+    wraps it, 0.5.2's Python form is one."""
+    return getattr(form, "_cpp_object", form)

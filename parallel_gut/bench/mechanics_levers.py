@@ -18,6 +18,9 @@ switched back to what it replaced ("before: ..."):
   coarse preset's discretisation error in peak |u| is about 2 %);
 - ``gamg-cycle``: GAMG's smoothed aggregation and four Chebyshev sweeps per level on the
   displacement block instead of plain aggregation and two sweeps;
+- ``coo-assembly``: the Jacobian assembled by dolfinx (MatSetValuesLocal of each cell
+  matrix) instead of the kernels' matrices put in by one MatSetValuesCOO
+  (``-mech_jacobian_coo 0``, solvers/coo_assembly.py);
 - ``before``: all of these at once: f9abbe2's solver settings on today's code.
 
 The levers measured and not taken: ``jit`` (kernels compiled with ``-O3 -march=native``
@@ -59,7 +62,8 @@ BEFORE = {"quadrature": (["mechanics.quadrature_degree=2"], {}),
           "ew-rtol0": ([], {"mech_snes_ksp_ew_rtol0": "1e-3"}),
           "newton-rtol": (["mechanics.newton_rtol=1e-9"], {}),
           "gamg-cycle": ([], {"mech_fieldsplit_u_pc_gamg_agg_nsmooths": "1",
-                              "mech_fieldsplit_u_mg_levels_ksp_max_it": "4"})}
+                              "mech_fieldsplit_u_mg_levels_ksp_max_it": "4"}),
+          "coo-assembly": ([], {"mech_jacobian_coo": "0"})}
 RUNS = [
     DEFAULT,
     ("before: quadrature degree 2", "quadrature", *BEFORE["quadrature"]),
@@ -67,6 +71,7 @@ RUNS = [
     ("before: EW rtol0 1e-3", "ew-rtol0", *BEFORE["ew-rtol0"]),
     ("before: Newton rtol 1e-9", "newton-rtol", *BEFORE["newton-rtol"]),
     ("before: smoothed aggregation, 4 sweeps", "gamg-cycle", *BEFORE["gamg-cycle"]),
+    ("before: dolfinx's cell-by-cell insertion", "coo-assembly", *BEFORE["coo-assembly"]),
     ("default (repeat)", None, [], {}),
     ("jit -O3 -march=native", "jit", [], O3),
     ("predictor linear", "predictor", ["mechanics.predictor=linear"], {}),

@@ -325,4 +325,5 @@ class Mechanics:
         t["dofs"] = self.dofs()
         t["element"] = self.cfg.element
         t["linear_solver"] = "fieldsplit" if self._fieldsplit is not None else "other"
+        t["jacobian_assembly"] = self.problem.jacobian_assembly
         return t

@@ -77,7 +77,9 @@ SNES_DEFAULTS = {"snes_type": "newtonls", "snes_linesearch_type": "bt", "snes_rt
                  "snes_atol": 1e-10, "snes_max_it": 30}
 # ``pmat_reuse_pattern`` (package option, not PETSc's): the preconditioning matrix
 # P = J + M_p follows J's pattern with array copies (see SNESProblem); 0 gives the
-# row-by-row copy and AXPY of every Jacobian of the legacy configuration.
+# row-by-row copy and AXPY of every Jacobian of the legacy configuration. ``jacobian_coo``
+# (package option): the Jacobian's cell matrices put in by one MatSetValuesCOO
+# (solvers/coo_assembly.py); 0 gives dolfinx's insertion, cell by cell.
 #: MUMPS LU. Its workspace is its analysis' estimate plus ICNTL(14) %: the contact pattern
 #: envelope's explicit zeros (contact.pattern_envelope_nodes) make the estimate short on P2
 #: contact (dolfinx 0.9's MUMPS 5.7: INFOG(1) = -9 at the default 20 %, solved at 50 %)
@@ -92,7 +94,8 @@ SOLVER_OPTIONS = {
     # measurements: outer iterations per Newton step grew 1.09-1.18x per refinement on the
     # U-tube and a slab, against 1.14-1.40x for GAMG), rebuilt at every Newton iteration,
     # FGMRES to 1e-8 at every iteration
-    "fieldsplit-legacy": {**_SCHUR, **_BOOMERAMG, "pmat_reuse_pattern": 0},
+    "fieldsplit-legacy": {**_SCHUR, **_BOOMERAMG, "pmat_reuse_pattern": 0,
+                          "jacobian_coo": 0},
 }
 
 

@@ -28,6 +28,7 @@ from dolfinx import fem
 from petsc4py import PETSc
 
 from parallel_gut import compat
+from parallel_gut.solvers import coo_assembly
 from parallel_gut.solvers.options import set_defaults
 
 
@@ -87,6 +88,17 @@ class SNESProblem:
                               "ksp_type": "preonly", "pc_type": "lu", **(defaults or {})})
         # package option: P = J + M follows J's pattern by array copies (0: row by row)
         self._reuse_pattern = PETSc.Options().getBool(prefix + "pmat_reuse_pattern", True)
+        # package option: the Jacobian through PETSc's COO assembly (0: dolfinx's); forms it
+        # cannot take keep dolfinx's (``jacobian_assembly`` says which, and why)
+        self._coo = None
+        self.jacobian_assembly = "dolfinx"
+        if PETSc.Options().getBool(prefix + "jacobian_coo", True):
+            why = coo_assembly.unsupported(self.a, state.function_space)
+            if why is None:
+                self._coo = coo_assembly.COOAssembler(self.a, state.function_space, self.bcs)
+                self.jacobian_assembly = "coo"
+            else:
+                self.jacobian_assembly = f"dolfinx ({why})"
         self.snes = snes = PETSc.SNES().create(state.function_space.mesh.comm)
         snes.setOptionsPrefix(prefix)
         snes.setFunction(self._residual, self.b)
@@ -121,8 +133,11 @@ class SNESProblem:
         self._copy_in(x)
         if self._before_evaluation is not None:
             self._before_evaluation(self.state)
-        A.zeroEntries()
-        fem.petsc.assemble_matrix(A, self.a, bcs=self.bcs)
+        if self._coo is not None:
+            self._coo.assemble(A)
+        else:
+            A.zeroEntries()
+            fem.petsc.assemble_matrix(A, self.a, bcs=self.bcs)
         A.assemble()
         if self._after_jacobian_assembly is not None:
             self._after_jacobian_assembly(A)
