@@ -21,6 +21,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from parallel_gut import compat
+from parallel_gut.solvers import coo_assembly
 
 
 def coupling_matrix(rows, cols, weights, sizes, row_start: int, comm) -> PETSc.Mat:
@@ -252,12 +253,16 @@ class PartnerTangent:
             if key not in self._forms:
                 v = test if test is not None else ufl.TestFunction(self.surface.V)
                 du = trial if trial is not None else ufl.TrialFunction(self.surface.V)
-                self._forms[key] = compat.form(self.stiffness(u, v, du))
+                self._forms[key] = self._gap_form(self.stiffness(u, v, du))
+            form, coo = self._forms[key]
             M = self._gap_matrices.get(key)
             if M is None:
-                M = self._gap_matrices[key] = fem.petsc.create_matrix(self._forms[key])
-            M.zeroEntries()
-            fem.petsc.assemble_matrix(M, self._forms[key])
+                M = self._gap_matrices[key] = fem.petsc.create_matrix(form)
+            if coo is not None:
+                coo.assemble(M)
+            else:
+                M.zeroEntries()
+                fem.petsc.assemble_matrix(M, form)
             M.assemble()
             # collective: a handle is an address, and a matrix made after another was freed
             # may reuse it on one rank only; the envelope goes in where any rank sees a new one
@@ -282,6 +287,16 @@ class PartnerTangent:
             add_into(A, C)
             self.counts["merges"] += A.getInfo()["nz_used"] != nnz
         self.counts["tangents"] += 1
+
+    @staticmethod
+    def _gap_form(ufl_form):
+        """M_g's compiled form, and its COO assembler where it can take the form (on the
+        mixed space: the solver's test and trial functions; solvers/coo_assembly.py)."""
+        form = compat.form(ufl_form)
+        space = ufl_form.arguments()[0].ufl_function_space()
+        if coo_assembly.unsupported(form, space) is not None:
+            return form, None
+        return form, coo_assembly.COOAssembler(form, space)
 
     def _add_envelope(self, A: PETSc.Mat, M: PETSc.Mat) -> None:
         """A's pattern grown by M_g E, E the envelope's couplings (zeros); collective."""

@@ -157,7 +157,7 @@ class COOAssembler:
         self._n_columns = index_map.size_global
         self._diagonal = diagonal
         self._values = None
-        self._form_nnz = None             # the pattern's nonzeros of the form alone
+        self._form_keys = self._form_nnz = None   # the form's own pattern (first allocation)
         self._loop, self._petsc = _loop_library(), _petsc_library()
         self._handle = self._nnz = None
 
@@ -178,16 +178,12 @@ class COOAssembler:
         diagonal = self._to_global[self._owned_fixed]
         rows = np.concatenate([self._to_global[rows], diagonal])
         cols = np.concatenate([self._to_global[cols], diagonal])
-        if (self._form_nnz is not None and A.assembled
+        if (self._form_keys is not None and A.assembled
                 and A.getInfo()["nz_used"] != self._form_nnz):
-            indptr, indices, _ = A.getValuesCSR()
-            start = A.getOwnershipRange()[0]
-            pattern_rows = np.repeat(np.arange(start, start + len(indptr) - 1),
-                                     np.diff(indptr))
-            form_keys = np.unique(rows * self._n_columns + cols)
-            keys = pattern_rows.astype(np.int64) * self._n_columns + indices
-            where = np.minimum(np.searchsorted(form_keys, keys), len(form_keys) - 1)
-            extra = form_keys[where] != keys
+            pattern_rows, indices = self._pattern(A)
+            keys = self._keys(pattern_rows, indices)
+            where = np.minimum(np.searchsorted(self._form_keys, keys), len(self._form_keys) - 1)
+            extra = self._form_keys[where] != keys
             rows = np.concatenate([rows, pattern_rows[extra]])
             cols = np.concatenate([cols, indices[extra]])
         rows, cols = rows.astype(PETSc.IntType), cols.astype(PETSc.IntType)
@@ -200,8 +196,19 @@ class COOAssembler:
             raise PETSc.Error(error)
         A.setLGMap(*maps)
         self._handle, self._nnz = A.handle, A.getInfo()["nz_used"]
-        if self._form_nnz is None:
-            self._form_nnz = self._nnz
+        if self._form_keys is None:   # the form's own pattern, sorted (CSR order)
+            A.assemble()
+            self._form_keys, self._form_nnz = self._keys(*self._pattern(A)), self._nnz
+
+    def _keys(self, rows, cols) -> np.ndarray:
+        return rows.astype(np.int64) * self._n_columns + cols
+
+    @staticmethod
+    def _pattern(A: PETSc.Mat):
+        """A's owned nonzeros: (global row, global column) of each, in CSR order."""
+        indptr, indices, _ = A.getValuesCSR()
+        start = A.getOwnershipRange()[0]
+        return np.repeat(np.arange(start, start + len(indptr) - 1), np.diff(indptr)), indices
 
     def assemble(self, A: PETSc.Mat) -> None:
         """A = the form's matrix at its coefficients' current values. Collective."""

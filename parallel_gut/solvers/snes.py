@@ -23,8 +23,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
 import ufl
 from dolfinx import fem
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from parallel_gut import compat
@@ -69,6 +71,7 @@ class SNESProblem:
         # (parallel_gut.solvers.objects).
         self._start = self.x.duplicate()                     # solve's restart point
         self._work = (self.x.duplicate(), self.b.duplicate())   # residual_norm's
+        self._bc_values = self.x.duplicate()                 # _bcs_hold's
         self.P = self.M_pc = self._M_in_P = None
         self._P_nnz = None
         if pc_addition is not None:  # assembled once; BC rows/columns zero
@@ -125,9 +128,23 @@ class SNESProblem:
         with b.localForm() as local:
             local.set(0.0)
         fem.petsc.assemble_vector(b, self.L)
-        compat.apply_lifting(b, [self.a], [self.bcs], [x], -1.0)
+        if not self._bcs_hold(x):
+            compat.apply_lifting(b, [self.a], [self.bcs], [x], -1.0)
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         compat.set_bc(b, self.bcs, x, -1.0)
+
+    def _bcs_hold(self, x) -> bool:
+        """Whether x has every Dirichlet value already: the lifting term A (g - x) is then
+        zero, and dolfinx's apply_lifting (it packs all the Jacobian's coefficients and runs
+        its kernel on the cells at the BC dofs: 2.9 ms of a 8 ms residual on the default
+        scene) is skipped, the residual unchanged to the bit. Collective."""
+        if not self.bcs:
+            return True
+        g = self._bc_values
+        x.copy(g)
+        compat.set_bc(g, self.bcs)
+        holds = np.array_equal(g.getArray(readonly=True), x.getArray(readonly=True))
+        return self.state.function_space.mesh.comm.allreduce(holds, op=MPI.LAND)
 
     def _jacobian(self, snes, x, A, P) -> None:
         self._copy_in(x)
