@@ -14,8 +14,9 @@ switched back to what it replaced ("before: ..."):
   (``-mech_snes_lag_preconditioner_persists 1``) instead of rebuilt at each solve's first
   iteration;
 - ``ew-rtol0``: a first Eisenstat-Walker forcing term of 1e-3 instead of 1e-2;
-- ``newton-rtol``: Newton stopped at a residual reduction of 1e-9 instead of 1e-6 (the
-  coarse preset's discretisation error in peak |u| is about 2 %);
+- ``newton-rtol``: Newton stopped at a residual reduction of 1e-9 (f9abbe2's) instead of
+  1e-4 (the coarse preset's discretisation error in peak |u| is about 2 %); ``newton-1e-6``
+  is the 1e-6 of sessions 14-19;
 - ``gamg-cycle``: GAMG's smoothed aggregation and four Chebyshev sweeps per level on the
   displacement block instead of plain aggregation and two sweeps;
 - ``coo-assembly``: the Jacobian assembled by dolfinx (MatSetValuesLocal of each cell
@@ -70,6 +71,7 @@ RUNS = [
     ("before: PC kept across solves", "pc-persists", *BEFORE["pc-persists"]),
     ("before: EW rtol0 1e-3", "ew-rtol0", *BEFORE["ew-rtol0"]),
     ("before: Newton rtol 1e-9", "newton-rtol", *BEFORE["newton-rtol"]),
+    ("before: Newton rtol 1e-6", "newton-1e-6", ["mechanics.newton_rtol=1e-6"], {}),
     ("before: smoothed aggregation, 4 sweeps", "gamg-cycle", *BEFORE["gamg-cycle"]),
     ("before: dolfinx's cell-by-cell insertion", "coo-assembly", *BEFORE["coo-assembly"]),
     ("default (repeat)", None, [], {}),
