@@ -147,7 +147,7 @@ class COOAssembler:
             integral = _Integral(form, kind, subdomain, kernel, x_cells)
             self.integrals.append(integral)
             self._dofs.append(cell_dofs[integral.cells])
-        self._to_global = to_global
+        self._to_global = to_global.astype(PETSc.IntType)   # PETSc's index type: half of int64
         rows, cols = self._local_entries()
         #: entries on a Dirichlet row or column: zeroed after the kernels
         self._fixed_entries = np.flatnonzero(fixed[rows] | fixed[cols])
@@ -175,9 +175,9 @@ class COOAssembler:
         the contact tangent's), so that no nonzero of A is lost. Made once, and again after
         A's pattern grew; the index arrays are not kept (on P2 they are several 100 MB)."""
         rows, cols = self._local_entries()
+        rows, cols = self._to_global[rows], self._to_global[cols]
         diagonal = self._to_global[self._owned_fixed]
-        rows = np.concatenate([self._to_global[rows], diagonal])
-        cols = np.concatenate([self._to_global[cols], diagonal])
+        rows, cols = np.concatenate([rows, diagonal]), np.concatenate([cols, diagonal])
         if (self._form_keys is not None and A.assembled
                 and A.getInfo()["nz_used"] != self._form_nnz):
             pattern_rows, indices = self._pattern(A)
@@ -186,7 +186,8 @@ class COOAssembler:
             extra = self._form_keys[where] != keys
             rows = np.concatenate([rows, pattern_rows[extra]])
             cols = np.concatenate([cols, indices[extra]])
-        rows, cols = rows.astype(PETSc.IntType), cols.astype(PETSc.IntType)
+        rows, cols = (np.ascontiguousarray(rows, dtype=PETSc.IntType),
+                      np.ascontiguousarray(cols, dtype=PETSc.IntType))
         self._values = np.zeros(len(rows), dtype=PETSc.ScalarType)
         self._values[self._n_form:self._n_form + len(diagonal)] = self._diagonal
         maps = A.getLGMap()

@@ -2,13 +2,18 @@
 (solvers/coo_assembly.py: the kernels' cell and facet matrices in one compiled loop, then
 one MatSetValuesCOO) against dolfinx's assembly (MatSetValuesLocal of each cell matrix):
 
-    .venv/bin/python tests/regression/coo_insertion.py            # or under mpirun -n 2
+    .venv/bin/python tests/regression/coo_insertion.py [KEY=VALUE ...]   # or mpirun -n 2
+
+(KEY=VALUE: config overrides, e.g. mechanics.element=P2-P1 mechanics.quadrature_degree=2)
 
 prints, per rank: the cells, the COO entries, the first COO assembly (with its one-off
 MatSetPreallocationCOO), then the mean of 10 calls after one untimed call of: dolfinx's
 Jacobian, the COO one, its two parts (the kernels' loop; MatSetValuesCOO), and the two
-matrices' relative difference (Frobenius), at a state away from the reference."""
+matrices' relative difference (Frobenius), at a state away from the reference, and the
+peak resident memory before and after the COO assembler's first call."""
 import ctypes
+import resource
+import sys
 import time
 
 import dolfinx.fem.petsc  # noqa: F401  (fem.petsc)
@@ -23,7 +28,7 @@ from parallel_gut.mechanics import Mechanics
 from parallel_gut.mesh import build as build_domain
 from parallel_gut.solvers.coo_assembly import COOAssembler
 
-cfg = config.load("mesentery", ["output.fields=false"])
+cfg = config.load("mesentery", ["output.fields=false", *sys.argv[1:]])
 domain = build_domain(cfg.geometry, MPI.COMM_WORLD)
 mech = Mechanics(domain, cfg.mechanics)
 state = mech.state
@@ -50,11 +55,20 @@ def dolfinx_jacobian():
     reference.assemble()
 
 
+dolfinx_jacobian()
+
+
+def peak_rss_mib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+rss_before = peak_rss_mib()
 A = fem.petsc.create_matrix(a)
 coo = COOAssembler(a, mech.W, bcs)
 t0 = time.perf_counter()
 coo.assemble(A)
 first = time.perf_counter() - t0
+rss_after = peak_rss_mib()
 
 
 def coo_jacobian():
@@ -96,4 +110,5 @@ print(f"rank {MPI.COMM_WORLD.rank}/{MPI.COMM_WORLD.size}: cells "
       f"{domain.mesh.topology.index_map(3).size_local}, COO entries {len(coo._values)}: "
       f"first COO assembly {first:.3f} s; dolfinx Jacobian {t_dolfinx:.4f} s, COO Jacobian "
       f"{t_coo:.4f} s ({t_dolfinx / t_coo:.2f}x; kernels {t_kernels:.4f} s, "
-      f"MatSetValuesCOO {t_set:.4f} s); relative difference {difference:.1e}", flush=True)
+      f"MatSetValuesCOO {t_set:.4f} s); relative difference {difference:.1e}; peak RSS "
+      f"{rss_before:.0f} -> {rss_after:.0f} MiB", flush=True)
