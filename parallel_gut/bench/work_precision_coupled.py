@@ -5,8 +5,9 @@ over the coupled-convergence ladder's window (its first 11 s, the first proximal
 contraction with contact events), at one penalised problem (K0 = E / 0.14665 cm on every
 run, as in the ladder), contact facets at 0.714 h as in the scene. Each element runs over
 mesh sizes, in one bench run so that the wall times compare side by side; the reference is
-the finest P2-P1 run, and where its three finest P2-P1 levels are monotone a Richardson
-estimate says how far the reference itself is from the limit. The figures are those of
+P2-P1 at 0.2 cm with 0.07 cm contact facets (``REFERENCE``), and where the ladder's three
+finest P2-P1 levels are monotone a Richardson estimate says how far the reference itself is
+from the limit. The figures are those of
 ``bench coupled-convergence`` (:func:`~parallel_gut.bench.coupled_convergence.quantities`):
 peak |u|, |u|(t) at the paper's probes, the smallest gap, the peak contact pressure and
 force, the contact force history, the first activation, the wave delay, and the volume
@@ -36,10 +37,21 @@ from parallel_gut.bench.coupled_convergence import (CONTACT_RATIO, PENALTY_LENGT
 
 WORK = Path("results") / "work-precision-runs"
 SCENE = "mesentery"
-#: (element, mesh size [cm]) of every gmsh run, cheapest first; the last P2-P1 one is the
-#: reference
+#: (element, mesh size [cm]) of every gmsh run, cheapest first
 POINTS = (("P1-P1", 0.35), ("P1-P1", 0.25), ("P1-P1", 0.2),
           ("P2-P1", 0.6), ("P2-P1", 0.5), ("P2-P1", 0.35), ("P2-P1", 0.25))
+#: the reference: the finest run this machine makes, P2-P1 at 0.2 cm with 0.07 cm contact
+#: facets (element, h, wall layers, zeta_factor, contact facet size [cm]); the ladder's
+#: three finest P2-P1 levels, at one contact ratio, estimate by Richardson how far it is
+#: from the limit
+REFERENCE = ("P2-P1", 0.2, 0, 0.1, 0.07)
+#: the contact facet size and the mechanics interval, each varied alone at the coarse
+#: default's mesh and at P2-P1's coarsest useful one: (element, h, wall layers, zeta_factor,
+#: contact facet size [cm] or None for 0.714 h, EP steps per mechanics solve or None for the
+#: scene's 10)
+VARIED = (("P1-P1", 0.35, 0, 0.1, 0.175), ("P1-P1", 0.35, 0, 0.1, 0.125),
+          ("P1-P1", 0.35, 0, 0.1, None, 5), ("P1-P1", 0.35, 0, 0.1, None, 20),
+          ("P2-P1", 0.5, 0, 0.1, 0.25), ("P2-P1", 0.5, 0, 0.1, None, 5))
 QUICK_POINTS = (("P1-P1", 0.5), ("P2-P1", 0.6))
 #: (element, mesh size [cm], wall layers, zeta_factor) of the structured tubes
 #: (geometry.tube.wall_layers, mesh/layered_u_tube.py): what the layers through the wall buy
@@ -49,22 +61,30 @@ LAYERED = (("P1-P1", 0.35, 2, 0.1), ("P1-P1", 0.35, 4, 0.1), ("P1-P1", 0.35, 4, 
 ELEMENT_SETS = {"P1-P1": (), "P2-P1": ("mechanics.quadrature_degree=2",)}
 
 
-def _sets(element: str, h: float, quick: bool, layers: int = 0, zeta: float = 0.1
-          ) -> list[str]:
+def _contact_cm(h: float, contact_cm: float | None = None) -> float:
+    return contact_cm if contact_cm is not None else round(CONTACT_RATIO * h, 3)
+
+
+def _sets(element: str, h: float, quick: bool, layers: int = 0, zeta: float = 0.1,
+          contact_cm: float | None = None, every: int | None = None) -> list[str]:
     warmup = 20.0 if quick else config.load(SCENE, []).warmup.duration_s
     window = 4.0 if quick else WINDOW_S
     return [f"warmup.duration_s={warmup:g}", f"time.end_time_s={warmup + window:g}",
             f"geometry.tube.mesh_size_cm={h:g}",
-            f"geometry.tube.contact_mesh_size_cm={round(CONTACT_RATIO * h, 3):g}",
+            f"geometry.tube.contact_mesh_size_cm={_contact_cm(h, contact_cm):g}",
             f"geometry.tube.wall_layers={layers}", f"mechanics.zeta_factor={zeta:g}",
             f"mechanics.element={element}", *ELEMENT_SETS[element],
-            f"contact.penalty_length_cm={PENALTY_LENGTH_CM:g}", "output.fields=false"]
+            f"contact.penalty_length_cm={PENALTY_LENGTH_CM:g}", "output.fields=false",
+            *([f"coupling.mechanics_every={every}"] if every is not None else [])]
 
 
-def _name(element: str, h: float, layers: int = 0, zeta: float = 0.1) -> str:
+def _name(element: str, h: float, layers: int = 0, zeta: float = 0.1,
+          contact_cm: float | None = None, every: int | None = None) -> str:
     """The run's folder and label (the gmsh runs keep their earlier names)."""
     return (f"{element}-h{h:g}" + (f"-L{layers}" if layers else "")
-            + (f"-zeta{zeta:g}" if zeta != 0.1 else ""))
+            + (f"-zeta{zeta:g}" if zeta != 0.1 else "")
+            + (f"-c{contact_cm:g}" if contact_cm is not None else "")
+            + (f"-e{every}" if every is not None else ""))
 
 
 def _run(point: tuple, comm, quick: bool) -> Path:
@@ -89,8 +109,9 @@ def _window_times(folder: Path) -> dict:
 def run(out_dir, comm, quick: bool = False) -> dict:
     out = prepare(out_dir, comm)
     points = QUICK_POINTS if quick else POINTS
+    reference = points[-1] if quick else REFERENCE
     q = {}
-    for point in (*points, *(() if quick else LAYERED)):
+    for point in (*points, *(() if quick else (*LAYERED, *VARIED, REFERENCE))):
         folder = _run(point, comm, quick)
         q[point] = v = quantities(folder)
         v.update(_window_times(folder))
@@ -98,11 +119,13 @@ def run(out_dir, comm, quick: bool = False) -> dict:
             print(f"bench work-precision-coupled: {_name(*point)}: peak |u| "
                   f"{v['peak_displacement']:.4f} cm, volume defect {v['volume_defect']:.4f}, "
                   f"wall {v['wall_s']:.0f} s", flush=True)
-    reference = [p for p in points if p[0] == "P2-P1"][-1]
     ref = q[reference]
+    every = config.load(SCENE, []).coupling.mechanics_every
     runs = [{"element": p[0], "mesh_size_cm": p[1], "wall_layers": (p[2:] or (0,))[0],
              "zeta_factor": (p[3:] or (0.1,))[0],
-             "contact_mesh_size_cm": round(CONTACT_RATIO * p[1], 3),
+             "contact_mesh_size_cm": _contact_cm(p[1], (p[4:] or (None,))[0]),
+             "mechanics_every": (p[5:] or (every,))[0], "reference": p == reference,
+             "kind": _kind(p),
              "dofs": v["dofs"], "wall_s": v["wall_s"], "mechanics_s": v["mechanics_s"],
              "krylov_s": v["krylov_s"], "peak_rss_MiB": v["peak_rss_MiB"],
              "newton_its": v["newton_its"], "values": {k: v[k] for k in SCALARS},
@@ -116,8 +139,13 @@ def run(out_dir, comm, quick: bool = False) -> dict:
             vals = [q["P2-P1", h][key] for h in p2]
             if all(v is not None for v in vals):
                 rich[key] = richardson(vals, p2[1] / p2[2])
+                limit = rich[key].get("extrapolated")
+                if limit and ref[key] is not None:   # the reference's distance from it
+                    rich[key]["reference_rel_diff"] = abs(ref[key] - limit) / abs(limit)
     data = {"scene": SCENE, "window_s": ref["window_s"], "points": [list(p) for p in points],
-            "reference": {"element": reference[0], "mesh_size_cm": reference[1]},
+            "reference": {"element": reference[0], "mesh_size_cm": reference[1],
+                          "contact_mesh_size_cm": _contact_cm(reference[1],
+                                                              (reference[4:] or (None,))[0])},
             "penalty_length_cm": PENALTY_LENGTH_CM, "qois": list(QOIS), "runs": runs,
             "richardson_p2": rich,
             "note": "errors relative to the finest P2-P1 run (the volume defect: its own "
@@ -129,32 +157,41 @@ def run(out_dir, comm, quick: bool = False) -> dict:
                 _figure(runs) if comm.rank == 0 else None)
 
 
-#: (element, structured?) -> the line style of its series in the figure (layered points
-#: are not a ladder: markers only)
-SERIES_MARKERS = {("P1-P1", False): "o-", ("P2-P1", False): "s-", ("P1-P1", True): "^",
-                  ("P2-P1", True): "D"}
+def _kind(point: tuple) -> str:
+    """"gmsh" (the ladder), "layered", or "varied" (contact facets or mechanics interval)."""
+    if (point[2:] or (0,))[0]:
+        return "layered"
+    return "varied" if any(x is not None for x in point[4:]) else "gmsh"
+
+
+#: (element, kind) -> the line style of its series in the figure (only the ladder is a
+#: line; layered and varied points are markers)
+SERIES_MARKERS = {("P1-P1", "gmsh"): "o-", ("P2-P1", "gmsh"): "s-", ("P1-P1", "layered"): "^",
+                  ("P2-P1", "layered"): "D", ("P1-P1", "varied"): "v", ("P2-P1", "varied"): "x"}
 
 
 def _figure(runs):
     plt = pyplot()
     fig, axes = plt.subplots(2, 5, figsize=(19, 7.5), sharex=True, layout="constrained")
     keys = [k for k in QOIS if k != "volume_defect"] + ["volume_defect", "slice_volume_change"]
+    every = next(r["mechanics_every"] for r in runs if r["reference"])   # the scene's
     values = {"volume_defect": lambda r: r["values"]["volume_defect"],   # absolute figures
               "slice_volume_change": lambda r: r.get("slice_volume_change")}
     for ax, key in zip(axes.ravel(), keys):
-        for (element, layers), marker in SERIES_MARKERS.items():
-            sel = [r for r in runs if r["element"] == element and
-                   (r["wall_layers"] > 0) == layers]
+        for (element, kind), marker in SERIES_MARKERS.items():
+            sel = [r for r in runs if r["element"] == element and r["kind"] == kind]
             value = values.get(key, lambda r: (r["errors"] or {}).get(key))
             pts = [(r["wall_s"], max(value(r), 1e-6), r) for r in sel if value(r) is not None]
             if not pts:
                 continue
             ax.loglog([p[0] for p in pts], [p[1] for p in pts], marker,
-                      label=element + (" layered" if layers else " gmsh"))
+                      label=f"{element} {kind}")
             for w, e, r in pts:
                 label = f"{r['mesh_size_cm']:g}" + \
                     (f" L{r['wall_layers']}" if r["wall_layers"] else "") + \
-                    (f" z{r['zeta_factor']:g}" if r["zeta_factor"] != 0.1 else "")
+                    (f" z{r['zeta_factor']:g}" if r["zeta_factor"] != 0.1 else "") + \
+                    (f" c{r['contact_mesh_size_cm']:g}" if kind == "varied" else "") + \
+                    (f" e{r['mechanics_every']}" if r["mechanics_every"] != every else "")
                 ax.annotate(label, (w, e), fontsize=6, textcoords="offset points",
                             xytext=(3, 3))
         ax.axhline(0.01 if key in values else 0.05, color="grey", ls=":", lw=0.8)

@@ -120,24 +120,24 @@ class _Integral:
 
 
 class COOAssembler:
-    """``assemble(A)``: A = the matrix of ``form`` (bilinear on ``space`` x ``space``), with dolfinx's Dirichlet treatment (the rows
-    and columns of every BC dof zero, ``diagonal`` on the owned ones). A may have more
-    nonzeros than the form (the contact tangent grows it): they are kept, as zeros."""
+    """``assemble(A)``: A = the matrix of ``form``, bilinear on ``space`` x ``space``, with
+    dolfinx's Dirichlet treatment (the rows and columns of every BC dof zero, ``diagonal``
+    on the owned ones). A comes fresh from ``fem.petsc.create_matrix(form)``; its pattern
+    may grow later (the contact tangent's couplings): those entries are kept, as zeros."""
 
     def __init__(self, form, space, bcs=(), diagonal: float = 1.0):
         reason = unsupported(form, space)
         if reason is not None:
             raise ValueError(f"COO assembly: {reason}")
         self.form = form
-        V = space
-        mesh = V.mesh
-        index_map = V.dofmap.index_map
+        mesh = space.mesh
+        index_map = space.dofmap.index_map
         n_local = index_map.size_local + index_map.num_ghosts
         to_global = index_map.local_to_global(np.arange(n_local, dtype=np.int32))
         x = mesh.geometry.x
         geometry = compat.as_array2d(mesh.geometry.dofmap)
         x_cells = x[geometry].reshape(len(geometry), -1)   # 3 coordinates a node, as dolfinx
-        cell_dofs = compat.as_array2d(V.dofmap.list)
+        cell_dofs = compat.as_array2d(space.dofmap.list)
         self.size = cell_dofs.shape[1] ** 2
         fixed = np.zeros(n_local, dtype=bool)
         for bc in bcs:
