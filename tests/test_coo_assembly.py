@@ -4,6 +4,8 @@ integrals, clamped ends), on 1 and 2 ranks; a pattern grown by the contact tange
 nonzeros; forms it cannot take are named and left to dolfinx."""
 from __future__ import annotations
 
+import tempfile
+
 import numpy as np
 import pytest
 import ufl
@@ -125,3 +127,17 @@ def test_forms_it_cannot_take_are_named_and_left_to_dolfinx():
     state = fem.Function(V)
     problem = SNESProblem(ufl.inner(state, v) * ufl.dx, state, prefix="coo_test_")
     assert problem.jacobian_assembly.startswith("dolfinx (the space has block size 3")
+
+
+def test_the_loop_is_built_in_the_temporary_directory_where_the_cache_cannot_be_written(
+        tmp_path, monkeypatch):
+    """A cache directory that cannot be made (here: under a file; on a cluster, a read-only
+    home) leaves the loop to the temporary directory: it is built and loaded from there."""
+    blocker = tmp_path / "not-a-directory"
+    blocker.write_text("")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocker))
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    lib = coo_assembly._loop_library()
+    built = list((tmp_path / "tmp").glob("parallel_gut-*/element_tensors-*.so"))
+    assert len(built) == 1 and lib._name == str(built[0])

@@ -51,11 +51,10 @@ void element_tensors(uintptr_t kernel, int64_t n, int64_t size, const double* w,
 """
 
 
-def _loop_library() -> ctypes.CDLL:
-    """The compiled loop, built once per machine into the user's cache (each rank writes
-    its own temporary and renames it, so concurrent ranks do not collide)."""
+def _build(cache: Path) -> Path:
+    """The loop's shared library in ``cache``, compiled there if it is not yet (each rank
+    writes its own temporary and renames it, so concurrent ranks do not collide)."""
     key = hashlib.sha1(_LOOP.encode()).hexdigest()[:12]
-    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "parallel_gut"
     path = cache / f"element_tensors-{key}.so"
     if not path.exists():
         cache.mkdir(parents=True, exist_ok=True)
@@ -67,6 +66,17 @@ def _loop_library() -> ctypes.CDLL:
             subprocess.run([*compiler, "-O2", "-shared", "-fPIC", str(source), "-o",
                             str(built)], check=True, capture_output=True)
             os.replace(built, path)
+    return path
+
+
+def _loop_library() -> ctypes.CDLL:
+    """The compiled loop, built once per machine into the user's cache (a read-only home,
+    as on some clusters' compute nodes: into the temporary directory instead)."""
+    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "parallel_gut"
+    try:
+        path = _build(cache)
+    except OSError:
+        path = _build(Path(tempfile.gettempdir()) / f"parallel_gut-{os.getuid()}")
     lib = ctypes.CDLL(str(path))
     lib.element_tensors.restype = None
     lib.element_tensors.argtypes = [ctypes.c_size_t, ctypes.c_int64, ctypes.c_int64,
