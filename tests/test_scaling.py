@@ -33,7 +33,10 @@ from conftest import ROOT, SAME_PARTITION, child_env, read_summary
 
 TINY = ["geometry.tube.mesh_size_cm=0.5", "geometry.tube.contact_mesh_size_cm=0.35",
         "output.fields=false", "output.lumen_probes=8", "coupling.mechanics_every=10",
-        "warmup.duration_s=20", "time.end_time_s=21", "time.output_interval_s=0.5"]
+        "warmup.duration_s=20", "time.end_time_s=21", "time.output_interval_s=0.5",
+        # the 1- and 2-rank runs are compared to 1e-5: Newton well below it (the scene's
+        # 1e-4 makes them agree to about 1e-5 only)
+        "mechanics.newton_rtol=1e-7"]
 SETS = [a for s in TINY for a in ("--set", s)]
 WINDOW_SETS = SETS[4:]          # without the mesh sizes (the weak study chooses them)
 
