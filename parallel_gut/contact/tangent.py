@@ -254,15 +254,11 @@ class PartnerTangent:
                 v = test if test is not None else ufl.TestFunction(self.surface.V)
                 du = trial if trial is not None else ufl.TrialFunction(self.surface.V)
                 self._forms[key] = self._gap_form(self.stiffness(u, v, du))
-            form, coo = self._forms[key]
+            gap_assembly = self._forms[key]
             M = self._gap_matrices.get(key)
             if M is None:
-                M = self._gap_matrices[key] = fem.petsc.create_matrix(form)
-            if coo is not None:
-                coo.assemble(M)
-            else:
-                M.zeroEntries()
-                fem.petsc.assemble_matrix(M, form)
+                M = self._gap_matrices[key] = fem.petsc.create_matrix(gap_assembly.form)
+            gap_assembly.assemble(M)
             M.assemble()
             # collective: a handle is an address, and a matrix made after another was freed
             # may reuse it on one rank only; the envelope goes in where any rank sees a new one
@@ -290,13 +286,10 @@ class PartnerTangent:
 
     @staticmethod
     def _gap_form(ufl_form):
-        """M_g's compiled form, and its COO assembler where it can take the form (on the
-        mixed space: the solver's test and trial functions; solvers/coo_assembly.py)."""
-        form = compat.form(ufl_form)
-        space = ufl_form.arguments()[0].ufl_function_space()
-        if coo_assembly.unsupported(form, space) is not None:
-            return form, None
-        return form, coo_assembly.COOAssembler(form, space)
+        """M_g's assembly: COO where it can take the form (on the mixed space: the solver's
+        test and trial functions; solvers/coo_assembly.py), dolfinx's otherwise."""
+        return coo_assembly.assembly(compat.form(ufl_form),
+                                     ufl_form.arguments()[0].ufl_function_space())
 
     def _add_envelope(self, A: PETSc.Mat, M: PETSc.Mat) -> None:
         """A's pattern grown by M_g E, E the envelope's couplings (zeros); collective."""

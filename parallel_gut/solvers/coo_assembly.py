@@ -24,7 +24,9 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import dolfinx.fem.petsc  # noqa: F401  (fem.petsc on 0.5.2)
 from dolfinx import cpp as _cpp
+from dolfinx import fem
 from petsc4py import PETSc
 
 from parallel_gut import compat
@@ -111,6 +113,25 @@ def unsupported(form, space) -> str | None:
     return None
 
 
+def assembly(form, space, bcs=(), coo: bool = True):
+    """The assembly of ``form`` (bilinear on ``space`` x ``space``): a :class:`COOAssembler`
+    where ``coo`` and it can take the form, else :class:`DolfinxAssembly`. Either has
+    ``assemble(A)`` and ``name`` ("coo", or "dolfinx (why)")."""
+    why = unsupported(form, space) if coo else "switched off"
+    return COOAssembler(form, space, bcs) if why is None else DolfinxAssembly(form, bcs, why)
+
+
+class DolfinxAssembly:
+    """dolfinx's own assembly, cell matrix by cell matrix (the forms COO cannot take)."""
+
+    def __init__(self, form, bcs=(), why: str = ""):
+        self.form, self.bcs, self.name = form, list(bcs), f"dolfinx ({why})"
+
+    def assemble(self, A: PETSc.Mat) -> None:
+        A.zeroEntries()
+        fem.petsc.assemble_matrix(A, self.form, bcs=self.bcs)
+
+
 class _Integral:
     """One integral's kernel, entities (cells, or (cell, local facet) pairs) and their
     packed reference coordinates."""
@@ -139,7 +160,7 @@ class COOAssembler:
         reason = unsupported(form, space)
         if reason is not None:
             raise ValueError(f"COO assembly: {reason}")
-        self.form = form
+        self.form, self.name = form, "coo"
         mesh = space.mesh
         index_map = space.dofmap.index_map
         n_local = index_map.size_local + index_map.num_ghosts

@@ -93,15 +93,10 @@ class SNESProblem:
         self._reuse_pattern = PETSc.Options().getBool(prefix + "pmat_reuse_pattern", True)
         # package option: the Jacobian through PETSc's COO assembly (0: dolfinx's); forms it
         # cannot take keep dolfinx's (``jacobian_assembly`` says which, and why)
-        self._coo = None
-        self.jacobian_assembly = "dolfinx"
-        if PETSc.Options().getBool(prefix + "jacobian_coo", True):
-            why = coo_assembly.unsupported(self.a, state.function_space)
-            if why is None:
-                self._coo = coo_assembly.COOAssembler(self.a, state.function_space, self.bcs)
-                self.jacobian_assembly = "coo"
-            else:
-                self.jacobian_assembly = f"dolfinx ({why})"
+        self._assembly = coo_assembly.assembly(
+            self.a, state.function_space, self.bcs,
+            coo=PETSc.Options().getBool(prefix + "jacobian_coo", True))
+        self.jacobian_assembly = self._assembly.name
         self.snes = snes = PETSc.SNES().create(state.function_space.mesh.comm)
         snes.setOptionsPrefix(prefix)
         snes.setFunction(self._residual, self.b)
@@ -150,11 +145,7 @@ class SNESProblem:
         self._copy_in(x)
         if self._before_evaluation is not None:
             self._before_evaluation(self.state)
-        if self._coo is not None:
-            self._coo.assemble(A)
-        else:
-            A.zeroEntries()
-            fem.petsc.assemble_matrix(A, self.a, bcs=self.bcs)
+        self._assembly.assemble(A)
         A.assemble()
         if self._after_jacobian_assembly is not None:
             self._after_jacobian_assembly(A)
