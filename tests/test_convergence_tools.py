@@ -59,3 +59,66 @@ def test_conditioning_table_of_a_penalty_contact():
     # without contact sizes: the ladder's own, CONTACT_RATIO x h
     ladder = conditioning(levels, [0.35, 0.25, 0.2], d_tol, R)["levels"]
     assert [r["contact_mesh_size_cm"] for r in ladder] == [0.25, 0.179, 0.143]
+
+
+def test_presets_are_points_of_the_frontier():
+    """``bench work-precision-coupled`` places the presets by their discretisation: coarse
+    and medium are ladder points (the medium's contact facets are the ladder's 0.714 h), the
+    full preset a point of its own, finer than every P1-P1 ladder level."""
+    from parallel_gut.bench import work_precision_coupled as wp
+    ladder = (*wp.POINTS, *wp.LAYERED, *wp.VARIED)
+    presets = wp.preset_points(ladder)
+    assert presets["coarse"] == ("P1-P1", 0.35) and presets["medium"] == ("P1-P1", 0.2)
+    element, h, layers, _, contact, every = presets["full"]
+    assert presets["full"] not in ladder and element == "P1-P1" and layers == 0
+    assert h < min(p[1] for p in wp.POINTS if p[0] == "P1-P1")
+    assert (contact, every) == (0.08, 2)
+
+
+def _quantities(scale: float) -> dict:
+    t = np.arange(170.0, 182.0)
+    return {"t": t, "probe_displacement": {p: scale * np.sin(t) for p in ("paper_1", "paper_2")},
+            "t_history": t, "contact_force": scale * (t - 169.0),
+            "first_activation": np.array([171.0, 172.5, np.nan]), "window_s": [170.0, 181.0],
+            "peak_displacement": 0.85 * scale, "smallest_gap": 0.01, "peak_contact_pressure":
+            2.0 * scale, "peak_contact_force": 3.0, "wave_delay": 8.5, "volume_defect": 0.01}
+
+
+def test_stored_reference_gives_the_same_errors(tmp_path, monkeypatch):
+    """The reference's series stored in the JSON stand for its run (absent here): a run's
+    errors against them are those against the run's own figures."""
+    import json
+    from parallel_gut.bench import work_precision_coupled as wp
+    from parallel_gut.bench.coupled_convergence import errors
+    monkeypatch.chdir(tmp_path)          # WORK holds no reference run
+    ref, run = _quantities(1.0), _quantities(1.03)
+    run["first_activation"] = np.array([171.2, 172.0, 173.0])
+    previous = json.loads(json.dumps({"reference_series": wp._series(ref)}))
+    stored = wp._stored_reference(previous, wp.REFERENCE)
+    assert errors(run, stored) == errors(run, ref)
+    assert abs(errors(run, stored)["peak_displacement"] - 0.03) < 1e-12
+    assert wp._stored_reference(None, wp.REFERENCE) is None
+
+
+def test_merge_replaces_the_rerun_points_and_keeps_the_rest():
+    from parallel_gut.bench import work_precision_coupled as wp
+
+    def run(h, every=10, reference=False, wall=1.0, presets=(), **extra):
+        return {"element": "P1-P1", "mesh_size_cm": h, "wall_layers": 0, "zeta_factor": 0.1,
+                "contact_mesh_size_cm": round(h * 0.714, 3), "mechanics_every": every,
+                "reference": reference, "wall_s": wall, "presets": list(presets),
+                "values": {"peak_displacement": 0.85 * (1 + h) if not reference else 0.85,
+                           **{k: 1.0 for k in wp.SCALARS if k != "peak_displacement"}},
+                **extra}
+    previous = {"date": "2026-12-20 10:00:00",
+                "runs": [run(0.35, wall=8.0), run(0.25), run(0.2, reference=True)]}
+    ref = {**previous["runs"][2]["values"], "peak_displacement": 0.85 * 1.001}
+    new = [run(0.35, wall=9.0, presets=("coarse",), measured="2026-12-24"),
+           run(0.12, every=2, presets=("full",), measured="2026-12-24"),
+           run(0.2, reference=True, wall=2500.0, measured="2026-12-24")]
+    merged = wp._merged(previous, new, ref)
+    walls = [(r["mesh_size_cm"], r["wall_s"], r["measured"]) for r in merged["runs"]]
+    assert walls == [(0.35, 9.0, "2026-12-24"), (0.25, 1.0, "2026-12-20"),
+                     (0.2, 2500.0, "2026-12-24"), (0.12, 1.0, "2026-12-24")]
+    assert [r["presets"] for r in merged["runs"]] == [["coarse"], [], [], ["full"]]
+    assert abs(merged["reference_rerun_rel_diff"]["peak_displacement"] - 1e-3) < 1e-12

@@ -18,6 +18,14 @@ configuration: against the default 4 it changes the coupled answers by 0.03 % (p
 to 1.4 % (the smallest gap) in the same Newton iterations (docs/accuracy.md), for half
 the Jacobian's kernel work.
 
+The presets ``coarse``, ``medium`` and ``full`` are points of their own (``PRESETS``): their
+mesh, contact facets and mechanics interval, read from the scene's ``[presets]`` tables, at
+the frontier's window, outputs and penalty; a preset that coincides with a ladder point is
+that point. ``bench work-precision-presets`` runs only the presets and the reference and
+merges them into an existing ``work-precision-coupled.json`` (each run records when it was
+measured); the reference's series are stored in the JSON, so that a later merge can do
+without its run.
+
 Runs are in-process into ``results/work-precision-runs`` (a complete run there is reused:
 an interrupted bench resumes). ``--quick``: two coarse levels over a short window, for the
 test of the machinery.
@@ -25,12 +33,15 @@ test of the machinery.
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import numpy as np
 
 from parallel_gut import config, simulation
 from parallel_gut.bench.common import prepare, pyplot, save
+from parallel_gut.config import ConfigError
+from parallel_gut.solvers.options import temporary
 from parallel_gut.bench.coupled_convergence import (CONTACT_RATIO, PENALTY_LENGTH_CM, QOIS,
                                                     SCALARS, WINDOW_S, errors, quantities,
                                                     richardson)
@@ -53,6 +64,13 @@ VARIED = (("P1-P1", 0.35, 0, 0.1, 0.175), ("P1-P1", 0.35, 0, 0.1, 0.125),
           ("P1-P1", 0.35, 0, 0.1, None, 5), ("P1-P1", 0.35, 0, 0.1, None, 20),
           ("P2-P1", 0.5, 0, 0.1, 0.25), ("P2-P1", 0.5, 0, 0.1, None, 5))
 QUICK_POINTS = (("P1-P1", 0.5), ("P2-P1", 0.6))
+#: the presets that are points on the frontier (their discretisation: element, mesh size,
+#: contact facets, mechanics interval; their own warm-up, window and outputs are not)
+PRESETS = ("coarse", "medium", "full")
+#: PETSc options of single points: the reference inserts its Jacobian with dolfinx's own
+#: assembly, as the COO arrays (about 28 bytes per entry, several GiB at 1.2 M dofs) would
+#: not fit beside its 8.7 GiB per rank on a 24 GiB machine; the answers are the same
+POINT_OPTIONS = {REFERENCE: {"mech_jacobian_coo": "0"}}
 #: (element, mesh size [cm], wall layers, zeta_factor) of the structured tubes
 #: (geometry.tube.wall_layers, mesh/layered_u_tube.py): what the layers through the wall buy
 LAYERED = (("P1-P1", 0.35, 2, 0.1), ("P1-P1", 0.35, 4, 0.1), ("P1-P1", 0.35, 4, 0.01),
@@ -87,11 +105,40 @@ def _name(element: str, h: float, layers: int = 0, zeta: float = 0.1,
             + (f"-e{every}" if every is not None else ""))
 
 
+def _padded(point: tuple) -> tuple:
+    """(element, h, wall layers, zeta_factor, contact facets or None, interval or None)."""
+    return tuple(point) + (0, 0.1, None, None)[len(point) - 2:]
+
+
+def preset_point(name: str) -> tuple:
+    """The frontier point of the scene's preset ``name``: its element, mesh size, wall
+    layers, zeta factor, and its contact facet size and mechanics interval (None where they
+    are the frontier's own: 0.714 h, the scene's interval)."""
+    cfg = config.load(SCENE, [f"scene.preset={name}"])
+    tube = cfg.geometry.tube
+    every = cfg.coupling.mechanics_every
+    return (cfg.mechanics.element, tube.mesh_size_cm, tube.wall_layers,
+            cfg.mechanics.zeta_factor,
+            None if np.isclose(tube.contact_mesh_size_cm, _contact_cm(tube.mesh_size_cm))
+            else tube.contact_mesh_size_cm,
+            None if every == config.load(SCENE, []).coupling.mechanics_every else every)
+
+
+def preset_points(points) -> dict:
+    """{preset name: its point}: the point of ``points`` it coincides with, else its own."""
+    out = {}
+    for name in PRESETS:
+        own = preset_point(name)
+        out[name] = next((p for p in points if _padded(p) == own), own)
+    return out
+
+
 def _run(point: tuple, comm, quick: bool) -> Path:
     folder = WORK / (_name(*point) + ("-quick" if quick else ""))
     if not (folder / "summary.json").exists():
-        simulation.run_scene(config.load(SCENE, _sets(point[0], point[1], quick, *point[2:])),
-                             folder, comm)
+        with temporary(POINT_OPTIONS.get(point, {})):
+            simulation.run_scene(
+                config.load(SCENE, _sets(point[0], point[1], quick, *point[2:])), folder, comm)
     return folder
 
 
@@ -106,12 +153,18 @@ def _window_times(folder: Path) -> dict:
             "krylov_s": wall["KSPSolve"]}
 
 
-def run(out_dir, comm, quick: bool = False) -> dict:
+def run(out_dir, comm, quick: bool = False, presets_only: bool = False) -> dict:
     out = prepare(out_dir, comm)
+    previous = _previous(out) if presets_only else None
     points = QUICK_POINTS if quick else POINTS
     reference = points[-1] if quick else REFERENCE
+    others = () if quick else (*LAYERED, *VARIED)
+    presets = {} if quick else preset_points((*points, *others))
+    todo = dict.fromkeys(presets.values() if presets_only else (*points, *others,
+                                                                *presets.values()))
     q = {}
-    for point in (*points, *(() if quick else (*LAYERED, *VARIED, REFERENCE))):
+    stored = _stored_reference(previous, reference)
+    for point in (*todo, *(() if stored else (reference,))):   # the reference last
         folder = _run(point, comm, quick)
         q[point] = v = quantities(folder)
         v.update(_window_times(folder))
@@ -119,19 +172,49 @@ def run(out_dir, comm, quick: bool = False) -> dict:
             print(f"bench work-precision-coupled: {_name(*point)}: peak |u| "
                   f"{v['peak_displacement']:.4f} cm, volume defect {v['volume_defect']:.4f}, "
                   f"wall {v['wall_s']:.0f} s", flush=True)
-    ref = q[reference]
-    every = config.load(SCENE, []).coupling.mechanics_every
-    runs = [{"element": p[0], "mesh_size_cm": p[1], "wall_layers": (p[2:] or (0,))[0],
-             "zeta_factor": (p[3:] or (0.1,))[0],
-             "contact_mesh_size_cm": _contact_cm(p[1], (p[4:] or (None,))[0]),
-             "mechanics_every": (p[5:] or (every,))[0], "reference": p == reference,
-             "kind": _kind(p),
-             "dofs": v["dofs"], "wall_s": v["wall_s"], "mechanics_s": v["mechanics_s"],
-             "krylov_s": v["krylov_s"], "peak_rss_MiB": v["peak_rss_MiB"],
-             "newton_its": v["newton_its"], "values": {k: v[k] for k in SCALARS},
-             "slice_volume_change": v["slice_volume_change"],
-             "errors": errors(v, ref) if p != reference else None}
-            for p, v in q.items()]
+    ref = stored or q[reference]
+    runs = [_record(p, v, ref, reference, presets) for p, v in q.items()]
+    data = {"scene": SCENE, "window_s": list(ref["window_s"]),
+            "points": [list(p) for p in points],
+            "reference": {"element": reference[0], "mesh_size_cm": reference[1],
+                          "contact_mesh_size_cm": _contact_cm(reference[1],
+                                                              (reference[4:] or (None,))[0])},
+            "penalty_length_cm": PENALTY_LENGTH_CM, "qois": list(QOIS),
+            "presets": {name: list(_padded(p)) for name, p in presets.items()},
+            "reference_series": _series(ref),
+            "note": "errors relative to the finest P2-P1 run (the volume defect: its own "
+                    "value, 0 for an incompressible wall); one penalised problem (K0 = E / "
+                    "penalty_length_cm); P2-P1 at quadrature degree 2; wall times without "
+                    "the EP warm-up (made once per mesh and reused), side by side within "
+                    "one bench run (a run's 'measured' date names it) on this machine (2 "
+                    "cores)"}
+    if presets_only:
+        data.update(_merged(previous, runs, ref))
+    else:
+        data.update(runs=runs, richardson_p2=_richardson(points, q, ref))
+    return save(out, "work-precision-coupled", data, comm,
+                _figure(data["runs"]) if comm.rank == 0 else None)
+
+
+def _record(p: tuple, v: dict, ref: dict, reference: tuple, presets: dict) -> dict:
+    """The JSON record of the run of point ``p``."""
+    element, h, layers, zeta, contact, every = _padded(p)
+    return {"element": element, "mesh_size_cm": h, "wall_layers": layers, "zeta_factor": zeta,
+            "contact_mesh_size_cm": _contact_cm(h, contact),
+            "mechanics_every": every or config.load(SCENE, []).coupling.mechanics_every,
+            "reference": p == reference, "kind": _kind(p),
+            "presets": [name for name, point in presets.items() if point == p],
+            "measured": time.strftime("%Y-%m-%d"),
+            "dofs": v["dofs"], "wall_s": v["wall_s"], "mechanics_s": v["mechanics_s"],
+            "krylov_s": v["krylov_s"], "peak_rss_MiB": v["peak_rss_MiB"],
+            "newton_its": v["newton_its"], "values": {k: v[k] for k in SCALARS},
+            "slice_volume_change": v["slice_volume_change"],
+            "errors": errors(v, ref) if p != reference else None}
+
+
+def _richardson(points, q: dict, ref: dict) -> dict:
+    """Richardson over the ladder's three finest P2-P1 levels, and the reference's distance
+    from each extrapolated limit."""
     rich = {}
     p2 = [h for element, h in points if element == "P2-P1"][-3:]
     if len(p2) == 3 and np.isclose(p2[0] / p2[1], p2[1] / p2[2], rtol=0.05):
@@ -142,19 +225,67 @@ def run(out_dir, comm, quick: bool = False) -> dict:
                 limit = rich[key].get("extrapolated")
                 if limit and ref[key] is not None:   # the reference's distance from it
                     rich[key]["reference_rel_diff"] = abs(ref[key] - limit) / abs(limit)
-    data = {"scene": SCENE, "window_s": ref["window_s"], "points": [list(p) for p in points],
-            "reference": {"element": reference[0], "mesh_size_cm": reference[1],
-                          "contact_mesh_size_cm": _contact_cm(reference[1],
-                                                              (reference[4:] or (None,))[0])},
-            "penalty_length_cm": PENALTY_LENGTH_CM, "qois": list(QOIS), "runs": runs,
-            "richardson_p2": rich,
-            "note": "errors relative to the finest P2-P1 run (the volume defect: its own "
-                    "value, 0 for an incompressible wall); one penalised problem (K0 = E / "
-                    "penalty_length_cm); P2-P1 at quadrature degree 2; wall times of one "
-                    "bench run on this machine (2 cores), without the EP warm-up (made once "
-                    "per mesh and reused)"}
-    return save(out, "work-precision-coupled", data, comm,
-                _figure(runs) if comm.rank == 0 else None)
+    return rich
+
+
+#: the figures of a run that the errors compare (:func:`errors`): stored for the reference
+_SERIES = ("t", "t_history", "contact_force", "first_activation", "window_s", *SCALARS)
+
+
+def _series(ref: dict) -> dict:
+    out = {k: np.asarray(ref[k], float).tolist() if k not in SCALARS else ref[k]
+           for k in _SERIES}
+    out["probe_displacement"] = {p: np.asarray(s).tolist()
+                                 for p, s in ref["probe_displacement"].items()}
+    return out
+
+
+def _stored_reference(previous: dict | None, reference: tuple) -> dict | None:
+    """The reference's figures from an earlier JSON (``reference_series``), if its run is
+    not in WORK; None where it is (or nothing is stored): then it is run or reused."""
+    if previous is None or (WORK / _name(*reference) / "summary.json").exists():
+        return None
+    stored = previous.get("reference_series")
+    if stored is None:
+        return None
+    ref = {k: (np.asarray(v, float) if k not in SCALARS else v) for k, v in stored.items()
+           if k != "probe_displacement"}
+    ref["probe_displacement"] = {p: np.asarray(s, float)
+                                 for p, s in stored["probe_displacement"].items()}
+    return ref
+
+
+def _previous(out: Path) -> dict:
+    path = out / "work-precision-coupled.json"
+    if not path.exists():
+        raise ConfigError(f"bench work-precision-presets merges into {path}, which does not "
+                          "exist: run bench work-precision-coupled first (or copy "
+                          "docs/bench/work-precision-coupled.json there)")
+    return json.loads(path.read_text())
+
+
+def _key(run: dict) -> tuple:
+    return tuple(run[k] for k in ("element", "mesh_size_cm", "wall_layers", "zeta_factor",
+                                  "contact_mesh_size_cm", "mechanics_every"))
+
+
+def _merged(previous: dict, runs: list[dict], ref: dict) -> dict:
+    """The earlier JSON's runs with this bench run's in their place (or added), each with
+    the presets it stands for; the reference's new values against its earlier run."""
+    new = {_key(r): r for r in runs}
+    # every preset is among this run's points, so an earlier run stands for none
+    merged = [new.pop(_key(r), {**r, "presets": [],
+                                "measured": r.get("measured", previous["date"][:10])})
+              for r in previous["runs"]]
+    merged += list(new.values())
+    old_ref = next(r for r in previous["runs"] if r["reference"])
+    return {"runs": merged, "richardson_p2": previous.get("richardson_p2", {}),
+            "reference_rerun_rel_diff": {k: _rel_diff(ref[k], old_ref["values"][k])
+                                         for k in SCALARS}}
+
+
+def _rel_diff(a, b) -> float | None:
+    return None if a is None or b is None or b == 0 else float(abs(a - b) / abs(b))
 
 
 def _kind(point: tuple) -> str:
@@ -191,7 +322,8 @@ def _figure(runs):
                     (f" L{r['wall_layers']}" if r["wall_layers"] else "") + \
                     (f" z{r['zeta_factor']:g}" if r["zeta_factor"] != 0.1 else "") + \
                     (f" c{r['contact_mesh_size_cm']:g}" if kind == "varied" else "") + \
-                    (f" e{r['mechanics_every']}" if r["mechanics_every"] != every else "")
+                    (f" e{r['mechanics_every']}" if r["mechanics_every"] != every else "") + \
+                    (f" [{', '.join(r['presets'])}]" if r.get("presets") else "")
                 ax.annotate(label, (w, e), fontsize=6, textcoords="offset points",
                             xytext=(3, 3))
         ax.axhline(0.01 if key in values else 0.05, color="grey", ls=":", lw=0.8)
