@@ -63,12 +63,14 @@ def test_conditioning_table_of_a_penalty_contact():
 
 def test_presets_are_points_of_the_frontier():
     """``bench work-precision-coupled`` places the presets by their discretisation: coarse
-    and medium are ladder points (the medium's contact facets are the ladder's 0.714 h), the
+    (and paper, the coarse mesh over another window) and medium are ladder points (the medium's contact facets are the ladder's 0.714 h), the
     full preset a point of its own, finer than every P1-P1 ladder level."""
     from parallel_gut.bench import work_precision_coupled as wp
     ladder = (*wp.POINTS, *wp.LAYERED, *wp.VARIED)
     presets = wp.preset_points(ladder)
-    assert presets["coarse"] == ("P1-P1", 0.35) and presets["medium"] == ("P1-P1", 0.2)
+    assert presets["coarse"] == presets["paper"] == ("P1-P1", 0.35)   # paper: its window only
+    assert presets["medium"] == ("P1-P1", 0.2)
+    assert presets["medium-contact"] == ("P1-P1", 0.2, 0, 0.1, 0.1, None)
     element, h, layers, _, contact, every = presets["full"]
     assert presets["full"] not in ladder and element == "P1-P1" and layers == 0
     assert h < min(p[1] for p in wp.POINTS if p[0] == "P1-P1")

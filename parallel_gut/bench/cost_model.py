@@ -49,7 +49,8 @@ the 0.35 and 0.25 cm meshes, the Newton iterations per solve of the coarse run) 
 run's own counts; ``within_20_percent`` says whether every prediction is.
 
 Projection: the ``full`` preset (mesh 0.12 / 0.08 cm, 640 s warm-up + 40 s coupled, EP dt 0.1 s,
-mechanics every 2 EP steps, output every 0.2 s) and a 10x larger mesh, on 16, 64, 256 ranks.
+mechanics every 2 EP steps, output every 0.2 s) and a 10x larger mesh, on 1 and 2 ranks
+(this machine) and on 16, 64, 256.
 Its cells: ``mesh.estimate.estimate_cells`` times the measured ratio of actual to estimated cells
 of the default mesh. Memory per rank: a base (the 1-rank coarse run's peak RSS less its
 cells' share) + (cells / P + ghost layer) x bytes per cell (mesh/estimate.py's constants,
@@ -75,7 +76,8 @@ AMG_LEVELS = 8             # BoomerAMG levels at 1e6-1e7 dofs (halo exchanges pe
 CONTACT_RECORD_BYTES = 200  # one facet record of the contact exchange (coordinates, ids)
 VERTICES_PER_CELL = 1 / 4.0  # gmsh tube meshes (bench serial-steps: 1/3.0 at 0.35, 1/3.6 at 0.18)
 CELLS_OVER_ESTIMATE = 1.22   # actual / estimated cells at 0.18 cm (bench serial-steps)
-RANKS = (16, 64, 256)
+#: the projection's rank counts: this machine (1 and 2) and a cluster's
+RANKS = (1, 2, 16, 64, 256)
 TOLERANCE = 0.2
 
 

@@ -1,5 +1,5 @@
 """The figure of ``bench cost-model``: the model against the runs made here, and its
-projection of the ``full`` preset's wall time and memory per rank to 16-256 ranks.
+projection of the ``full`` preset's wall time and memory per rank to 1-256 ranks.
 """
 from __future__ import annotations
 

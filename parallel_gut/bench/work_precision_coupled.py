@@ -18,10 +18,10 @@ configuration: against the default 4 it changes the coupled answers by 0.03 % (p
 to 1.4 % (the smallest gap) in the same Newton iterations (docs/accuracy.md), for half
 the Jacobian's kernel work.
 
-The presets ``coarse``, ``medium`` and ``full`` are points of their own (``PRESETS``): their
-mesh, contact facets and mechanics interval, read from the scene's ``[presets]`` tables, at
-the frontier's window, outputs and penalty; a preset that coincides with a ladder point is
-that point. ``bench work-precision-presets`` runs only the presets and the reference and
+The presets (``coarse``, ``medium``, ``medium-contact``, ``paper``, ``full``) are points
+(``PRESETS``): their mesh, contact facets and mechanics interval, read from the scene's
+``[presets]`` tables, at the frontier's window, outputs and penalty; a preset that coincides
+with a ladder point is that point. ``bench work-precision-presets`` runs only the presets and the reference and
 merges them into an existing ``work-precision-coupled.json`` (each run records when it was
 measured); the reference's series are stored in the JSON, so that a later merge can do
 without its run.
@@ -65,8 +65,9 @@ VARIED = (("P1-P1", 0.35, 0, 0.1, 0.175), ("P1-P1", 0.35, 0, 0.1, 0.125),
           ("P2-P1", 0.5, 0, 0.1, 0.25), ("P2-P1", 0.5, 0, 0.1, None, 5))
 QUICK_POINTS = (("P1-P1", 0.5), ("P2-P1", 0.6))
 #: the presets that are points on the frontier (their discretisation: element, mesh size,
-#: contact facets, mechanics interval; their own warm-up, window and outputs are not)
-PRESETS = ("coarse", "medium", "full")
+#: contact facets, mechanics interval; their own warm-up, window and outputs are not, so
+#: ``paper`` is the coarse default's point)
+PRESETS = ("coarse", "medium", "medium-contact", "paper", "full")
 #: PETSc options of single points: the reference inserts its Jacobian with dolfinx's own
 #: assembly, as the COO arrays (about 28 bytes per entry, several GiB at 1.2 M dofs) would
 #: not fit beside its 8.7 GiB per rank on a 24 GiB machine; the answers are the same
