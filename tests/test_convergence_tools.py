@@ -92,10 +92,12 @@ def test_stored_reference_gives_the_same_errors(tmp_path, monkeypatch):
     import json
     from parallel_gut.bench import work_precision_coupled as wp
     from parallel_gut.bench.coupled_convergence import errors
+    from parallel_gut.io.output import clean_json
     monkeypatch.chdir(tmp_path)          # WORK holds no reference run
     ref, run = _quantities(1.0), _quantities(1.03)
     run["first_activation"] = np.array([171.2, 172.0, 173.0])
-    previous = json.loads(json.dumps({"reference_series": wp._series(ref)}))
+    # as the bench writes it: NaN (a probe never activated) becomes null
+    previous = json.loads(json.dumps(clean_json({"reference_series": wp._series(ref)})))
     stored = wp._stored_reference(previous, wp.REFERENCE)
     assert errors(run, stored) == errors(run, ref)
     assert abs(errors(run, stored)["peak_displacement"] - 0.03) < 1e-12

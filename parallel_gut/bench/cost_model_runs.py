@@ -2,7 +2,9 @@
 
 Each run is ``python -m parallel_gut SCENE`` in a subprocess, under ``mpirun -n P`` for P > 1,
 one at a time; ``<out>/cost-model-runs/NAME/`` keeps each run's summary and its wall and CPU
-time, and a later call reuses a run that is there -- delete the folder to measure anew:
+time, and a later call reuses a run that is there -- delete the folder to measure anew.
+Before its first timed run a scene's mesh is gmshed and its kernels compiled, untimed, so
+that the set-up measured is what every later run pays:
 
 =============================  ===============================  =====  ===========
 name                           scene                            ranks  role
@@ -24,6 +26,7 @@ from __future__ import annotations
 import json
 import os
 import resource
+import shutil
 import subprocess
 import sys
 import time
@@ -72,6 +75,7 @@ def measure(name: str, out: Path) -> dict:
     if ranks > 1:
         cmd = ["mpirun", "-n", str(ranks), "--oversubscribe", *cmd]
     _cache_mesh(scene, sets)
+    _compile(scene, sets, folder, env)
     print(f"cost-model: running {name}: {' '.join(cmd)}", flush=True)
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
@@ -87,6 +91,32 @@ def measure(name: str, out: Path) -> dict:
             "load": max(wall / (cpu / ranks), 1.0)}
     record.write_text(json.dumps(data, indent=1))
     return {**data, "summary": digest(summary)}
+
+
+#: the scenes whose kernels this process has compiled (:func:`_compile`)
+_COMPILED: set[str] = set()
+
+
+def _compile(scene: str, sets: list[str], folder: Path, env: dict) -> None:
+    """Run the scene over its first output interval, untimed and on one rank, so that no
+    timed run's set-up includes the form compilation and the COO loop's build, which only
+    the first run of a scene pays on a machine with a cold cache (on a fresh machine they
+    put 6 s of one-off set-up into the first calibration run). Once per scene: the kernels
+    do not depend on the mesh size."""
+    if scene in _COMPILED:
+        return
+    cfg = load(scene, sets)
+    end = cfg.warmup.duration_s + cfg.time.output_interval_s
+    cmd = [sys.executable, "-m", "parallel_gut", scene, "--out", str(folder / "compile"),
+           *(x for s in sets for x in ("--set", s)), "--set", f"time.end_time_s={end:g}",
+           "--set", "output.fields=false"]
+    print(f"cost-model: compiling {scene}'s kernels (untimed): {' '.join(cmd)}", flush=True)
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"cost-model: compiling {scene} failed ({proc.returncode}): "
+                           f"{proc.stderr.strip().splitlines()[-1:]}")
+    shutil.rmtree(folder / "compile", ignore_errors=True)
+    _COMPILED.add(scene)
 
 
 def _cache_mesh(scene: str, sets: list[str]) -> None:

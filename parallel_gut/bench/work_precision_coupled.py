@@ -32,13 +32,15 @@ test of the machinery.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
 
 import numpy as np
+from mpi4py import MPI
 
-from parallel_gut import config, simulation
+from parallel_gut import config, mesh, simulation
 from parallel_gut.bench.common import prepare, pyplot, save
 from parallel_gut.config import ConfigError
 from parallel_gut.solvers.options import temporary
@@ -137,9 +139,13 @@ def preset_points(points) -> dict:
 def _run(point: tuple, comm, quick: bool) -> Path:
     folder = WORK / (_name(*point) + ("-quick" if quick else ""))
     if not (folder / "summary.json").exists():
+        cfg = config.load(SCENE, _sets(point[0], point[1], quick, *point[2:]))
+        gmsh = cfg.geometry.kind == "u-tube" and not cfg.geometry.tube.wall_layers
+        if gmsh and comm.rank == 0:   # a new mesh is gmshed untimed: the wall is the window's
+            mesh.build(dataclasses.replace(cfg.geometry, refinements=0), MPI.COMM_SELF)
+        comm.barrier()
         with temporary(POINT_OPTIONS.get(point, {})):
-            simulation.run_scene(
-                config.load(SCENE, _sets(point[0], point[1], quick, *point[2:])), folder, comm)
+            simulation.run_scene(cfg, folder, comm)
     return folder
 
 
