@@ -126,3 +126,25 @@ def test_merge_replaces_the_rerun_points_and_keeps_the_rest():
                      (0.2, 2500.0, "2026-12-24"), (0.12, 1.0, "2026-12-24")]
     assert [r["presets"] for r in merged["runs"]] == [["coarse"], [], [], ["full"]]
     assert abs(merged["reference_rerun_rel_diff"]["peak_displacement"] - 1e-3) < 1e-12
+
+
+def test_beta_for_the_paper_peak_is_interpolated_from_fresh_points():
+    """bench calibration-beta: the beta whose mesentery peak is the paper's 0.85 cm, linear
+    between the bracketing points run now; points kept from an earlier sweep are not used."""
+    from parallel_gut.bench.calibration import beta_for_paper
+    from parallel_gut.config import load
+    default = load("mesentery", []).mechanics.activation.beta_l
+
+    def point(case, peak, **extra):
+        return {"case": case, "mesentery": {"peak_displacement_cm": peak}, **extra}
+    # peak linear in beta: 0.80 cm at 0.45, slope 2 cm per unit beta
+    peak = {b: 0.80 + 2.0 * (b - 0.45) for b in (0.45, default, 0.5)}
+    points = [point("non-isochoric, beta 0.45", peak[0.45]),
+              point("non-isochoric, beta 0.48 (default)", peak[default]),
+              point("non-isochoric, beta 0.5", peak[0.5]),
+              point("isochoric, beta 0.3", 0.85)]          # another law: not used
+    est = beta_for_paper(points)
+    assert abs(est["beta"] - 0.475) < 1e-12 and est["default_beta"] == default
+    # with 0.45 and the default kept from an earlier sweep, one point is left: no bracket
+    kept = [dict(p, kept_from="old.json") if "0.5" not in p["case"] else p for p in points]
+    assert beta_for_paper(kept) is None

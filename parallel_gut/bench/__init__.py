@@ -35,6 +35,11 @@ BENCHMARKS = {
                   "tube"),
     "calibration": ("calibration", {}, "can one activation law give both of the paper's "
                     "peak displacements?"),
+    # the default's beta recalibrated: its cases run anew, the rest of the sweep kept
+    "calibration-beta": ("calibration", {"recalibrate": True},
+                         "bench calibration's beta 0.45 / 0.48 (default) / 0.5 run anew, the "
+                         "rest kept from docs/bench/calibration.json: the beta that gives the "
+                         "paper's 0.85 cm on today's default"),
     "coupled-convergence": ("coupled_convergence", {}, "the coupled scene's figures over a "
                             "ladder of meshes, EP steps, coupling and penalty levels"),
     # the mesh levels again, on meshes that resolve the limbs' smallest rest gap

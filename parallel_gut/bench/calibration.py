@@ -107,6 +107,25 @@ CASES = [
     ("element P2-P1", {"mechanics.element": "P2-P1"}),
 ]
 QUICK = CASES[:2]
+#: the default law's beta and its neighbours: ``bench calibration-beta`` runs them anew (the
+#: rest kept) and interpolates the beta that gives the paper's mesentery peak
+BETA_CASES = {"non-isochoric, beta 0.45": 0.45, "non-isochoric, beta 0.48 (default)": None,
+              "non-isochoric, beta 0.5": 0.5}
+
+
+def beta_for_paper(points: list[dict]) -> dict | None:
+    """The beta (beta_l = beta_c) of the default law whose mesentery peak |u| is the paper's,
+    interpolated linearly between the two BETA_CASES points that bracket it, from the points
+    run in this sweep (not kept from an earlier one); None where none bracket it."""
+    default = config.load("mesentery", []).mechanics.activation.beta_l
+    run = sorted((BETA_CASES[p["case"]] or default, p["mesentery"]["peak_displacement_cm"])
+                 for p in points if p["case"] in BETA_CASES and "kept_from" not in p)
+    for (b0, u0), (b1, u1) in zip(run, run[1:]):
+        if (u0 - PAPER["mesentery"]) * (u1 - PAPER["mesentery"]) <= 0 and u1 != u0:
+            beta = b0 + (PAPER["mesentery"] - u0) * (b1 - b0) / (u1 - u0)
+            return {"beta": float(beta), "default_beta": default, "bracket": [b0, b1],
+                    "peaks_cm": [u0, u1], "change_from_default": float(beta / default - 1)}
+    return None
 
 
 def _sets(cfg_base, changes: dict, scene: str) -> list[str]:
@@ -154,16 +173,23 @@ def _kept(keep) -> dict:
     return {p["case"]: p for p in json.loads(Path(keep).read_text())["points"]}
 
 
-def run(out_dir, comm, quick: bool = False, keep=None) -> dict:
+#: the committed sweep, which ``recalibrate`` keeps all but BETA_CASES of
+COMMITTED = Path(__file__).resolve().parents[2] / "docs" / "bench" / "calibration.json"
+
+
+def run(out_dir, comm, quick: bool = False, keep=None, recalibrate: bool = False) -> dict:
     """The sweep; with ``keep`` (an earlier calibration.json) a case whose label and --set
     lists are the same there is taken from it instead of run again (its points say so:
-    ``kept_from``)."""
+    ``kept_from``). ``recalibrate``: keep the committed sweep but BETA_CASES, which run
+    anew."""
+    rerun = tuple(BETA_CASES) if recalibrate else ()
+    keep = COMMITTED if recalibrate else keep
     out = prepare(out_dir, comm)
     cases = QUICK if quick else CASES
     earlier = _kept(keep)
     points = []
     for label, changes in cases:
-        old = earlier.get(label)
+        old = None if label in rerun else earlier.get(label)
         if old is not None and all(
                 old[scene]["set"] == _sets(config.load(scene, []), changes, scene)
                 for scene in PAPER):
@@ -180,7 +206,7 @@ def run(out_dir, comm, quick: bool = False, keep=None) -> dict:
     data = {"paper_cm": PAPER, "paper_ratio": PAPER["mesentery"] / PAPER["unconfined"],
             "window_s": WINDOW_S, "points": points,
             "ratio_range": [float(ratios.min()), float(ratios.max())],
-            "best": best["case"]}
+            "best": best["case"], "beta_for_paper_mesentery": beta_for_paper(points)}
     if comm.rank == 0:
         print(f"bench calibration: mesentery / unconfined ratio {ratios.min():.2f}-"
               f"{ratios.max():.2f} over the sweep (paper {data['paper_ratio']:.2f}); closest to "
