@@ -102,6 +102,13 @@ def test_stored_reference_gives_the_same_errors(tmp_path, monkeypatch):
     assert errors(run, stored) == errors(run, ref)
     assert abs(errors(run, stored)["peak_displacement"] - 0.03) < 1e-12
     assert wp._stored_reference(None, wp.REFERENCE) is None
+    # a JSON from before the series were stored: the scalars' errors from its reference's
+    # values, the series' errors absent
+    older = {"window_s": [170.0, 181.0], "runs": [
+        {"reference": True, "values": {k: ref[k] for k in wp.SCALARS}}]}
+    scalars = wp._stored_reference(older, wp.REFERENCE)
+    assert "t" not in scalars
+    assert {k: scalars[k] for k in wp.SCALARS} == {k: ref[k] for k in wp.SCALARS}
 
 
 def test_merge_replaces_the_rerun_points_and_keeps_the_rest():

@@ -188,7 +188,7 @@ def run(out_dir, comm, quick: bool = False, presets_only: bool = False) -> dict:
                                                               (reference[4:] or (None,))[0])},
             "penalty_length_cm": PENALTY_LENGTH_CM, "qois": list(QOIS),
             "presets": {name: list(_padded(p)) for name, p in presets.items()},
-            "reference_series": _series(ref),
+            "reference_series": _series(ref) if "t" in ref else None,
             "note": "errors relative to the finest P2-P1 run (the volume defect: its own "
                     "value, 0 for an incompressible wall); one penalised problem (K0 = E / "
                     "penalty_length_cm); P2-P1 at quadrature degree 2; wall times without "
@@ -216,7 +216,8 @@ def _record(p: tuple, v: dict, ref: dict, reference: tuple, presets: dict) -> di
             "krylov_s": v["krylov_s"], "peak_rss_MiB": v["peak_rss_MiB"],
             "newton_its": v["newton_its"], "values": {k: v[k] for k in SCALARS},
             "slice_volume_change": v["slice_volume_change"],
-            "errors": errors(v, ref) if p != reference else None}
+            "errors": None if p == reference else
+            errors(v, ref) if "t" in ref else {k: _rel_diff(v[k], ref[k]) for k in SCALARS}}
 
 
 def _richardson(points, q: dict, ref: dict) -> dict:
@@ -248,13 +249,15 @@ def _series(ref: dict) -> dict:
 
 
 def _stored_reference(previous: dict | None, reference: tuple) -> dict | None:
-    """The reference's figures from an earlier JSON (``reference_series``), if its run is
-    not in WORK; None where it is (or nothing is stored): then it is run or reused."""
+    """The reference's figures from an earlier JSON (``reference_series``; from a JSON made
+    before they were stored, its scalars only, and the series' errors are None), if its run
+    is not in WORK; None where it is: then it is reused."""
     if previous is None or (WORK / _name(*reference) / "summary.json").exists():
         return None
     stored = previous.get("reference_series")
-    if stored is None:
-        return None
+    if stored is None:      # an earlier JSON without the series: the scalars' errors only
+        return {**next(r for r in previous["runs"] if r["reference"])["values"],
+                "window_s": previous["window_s"]}
     ref = {k: (np.asarray(v, float) if k not in SCALARS else v) for k, v in stored.items()
            if k != "probe_displacement"}
     ref["probe_displacement"] = {p: np.asarray(s, float)
@@ -286,9 +289,10 @@ def _merged(previous: dict, runs: list[dict], ref: dict) -> dict:
               for r in previous["runs"]]
     merged += list(new.values())
     old_ref = next(r for r in previous["runs"] if r["reference"])
+    rerun = any(r["reference"] for r in runs)
     return {"runs": merged, "richardson_p2": previous.get("richardson_p2", {}),
             "reference_rerun_rel_diff": {k: _rel_diff(ref[k], old_ref["values"][k])
-                                         for k in SCALARS}}
+                                         for k in SCALARS} if rerun else None}
 
 
 def _rel_diff(a, b) -> float | None:
