@@ -111,28 +111,36 @@ def test_stored_reference_gives_the_same_errors(tmp_path, monkeypatch):
     assert {k: scalars[k] for k in wp.SCALARS} == {k: ref[k] for k in wp.SCALARS}
 
 
-def test_merge_replaces_the_rerun_points_and_keeps_the_rest():
+def test_merge_adds_the_presets_as_a_series_of_their_own():
+    """Presets measured on another day are their own series (their wall times compare with
+    each other's); an earlier presets series is replaced, the earlier runs are kept."""
     from parallel_gut.bench import work_precision_coupled as wp
 
-    def run(h, every=10, reference=False, wall=1.0, presets=(), **extra):
+    def run(h, every=10, reference=False, wall=1.0, kind="gmsh", presets=(), **extra):
         return {"element": "P1-P1", "mesh_size_cm": h, "wall_layers": 0, "zeta_factor": 0.1,
                 "contact_mesh_size_cm": round(h * 0.714, 3), "mechanics_every": every,
-                "reference": reference, "wall_s": wall, "presets": list(presets),
+                "reference": reference, "wall_s": wall, "kind": kind, "presets": list(presets),
                 "values": {"peak_displacement": 0.85 * (1 + h) if not reference else 0.85,
                            **{k: 1.0 for k in wp.SCALARS if k != "peak_displacement"}},
                 **extra}
     previous = {"date": "2026-12-20 10:00:00",
-                "runs": [run(0.35, wall=8.0), run(0.25), run(0.2, reference=True)]}
+                "runs": [run(0.35, wall=8.0), run(0.25), run(0.2, reference=True),
+                         run(0.35, wall=7.0, kind="preset", presets=("coarse",),
+                             measured="2026-12-19")]}
     ref = {**previous["runs"][2]["values"], "peak_displacement": 0.85 * 1.001}
-    new = [run(0.35, wall=9.0, presets=("coarse",), measured="2026-12-24"),
-           run(0.12, every=2, presets=("full",), measured="2026-12-24"),
-           run(0.2, reference=True, wall=2500.0, measured="2026-12-24")]
+    new = [run(0.35, wall=20.0, presets=("coarse",), measured="2026-12-24"),
+           run(0.12, every=2, kind="varied", presets=("full",), measured="2026-12-24")]
     merged = wp._merged(previous, new, ref)
-    walls = [(r["mesh_size_cm"], r["wall_s"], r["measured"]) for r in merged["runs"]]
-    assert walls == [(0.35, 9.0, "2026-12-24"), (0.25, 1.0, "2026-12-20"),
-                     (0.2, 2500.0, "2026-12-24"), (0.12, 1.0, "2026-12-24")]
-    assert [r["presets"] for r in merged["runs"]] == [["coarse"], [], [], ["full"]]
-    assert abs(merged["reference_rerun_rel_diff"]["peak_displacement"] - 1e-3) < 1e-12
+    rows = [(r["mesh_size_cm"], r["wall_s"], r["kind"], r["measured"]) for r in merged["runs"]]
+    assert rows == [(0.35, 8.0, "gmsh", "2026-12-20"), (0.25, 1.0, "gmsh", "2026-12-20"),
+                    (0.2, 1.0, "gmsh", "2026-12-20"), (0.35, 20.0, "preset", "2026-12-24"),
+                    (0.12, 1.0, "preset", "2026-12-24")]
+    assert [r["presets"] for r in merged["runs"]] == [[], [], [], ["coarse"], ["full"]]
+    assert merged["reference_rerun_rel_diff"] is None
+    # a rerun reference replaces the earlier one and is compared with it
+    rerun = wp._merged(previous, [*new, run(0.2, reference=True, wall=2500.0)], ref)
+    assert [r["wall_s"] for r in rerun["runs"] if r["reference"]] == [2500.0]
+    assert abs(rerun["reference_rerun_rel_diff"]["peak_displacement"] - 1e-3) < 1e-12
 
 
 def test_beta_for_the_paper_peak_is_interpolated_from_fresh_points():

@@ -53,8 +53,8 @@ mechanics every 2 EP steps, output every 0.2 s) and a 10x larger mesh, on 1 and 
 (this machine) and on 16, 64, 256.
 Its cells: ``mesh.estimate.estimate_cells`` times the measured ratio of actual to estimated cells
 of the default mesh. Memory per rank: a base (the 1-rank coarse run's peak RSS less its
-cells' share) + (cells / P + ghost layer) x bytes per cell (mesh/estimate.py's constants,
-measured between two mesh sizes).
+cells' share) + (cells / P + ghost layer) x bytes per cell (the mechanics' calibrated between
+mechanics-1 and -h025-1, the EP's mesh/estimate.py's constant).
 """
 from __future__ import annotations
 
@@ -66,7 +66,8 @@ from parallel_gut.bench.common import prepare, save
 from parallel_gut.bench.cost_model_figure import figure
 from parallel_gut.bench.cost_model_runs import CALIBRATION, QUICK_RUNS, RUNS, measure
 from parallel_gut.config import ConfigError, load
-from parallel_gut.mesh.estimate import BASE_BYTES_PER_RANK, bytes_per_cell, estimate_cells
+from parallel_gut.mesh.estimate import (BASE_BYTES_PER_RANK, BYTES_PER_CELL, bytes_per_cell,
+                                         estimate_cells)
 
 #: Assumptions of the projection (not measurable on one 2-core host)
 LATENCY_S = 2e-6           # one MPI message / one Allreduce stage on the cluster's network
@@ -121,13 +122,20 @@ def calibrate(runs: dict) -> dict:
         p["alpha_b"] = math.log(b_h / p["b"]) / math.log(h["mechanics_dofs"] / p["N0"])
         p["setup_per_cell"] = max(h["t_setup"] - m1["t_setup"], 0.0) / (h["cells"] - m1["cells"])
         p["setup_fixed_s"] = max(m1["t_setup"] - p["setup_per_cell"] * m1["cells"], 0.0)
+    if "mechanics-h025-1" in runs:
+        # the mechanics' memory per cell between the two mesh sizes, as this code takes it
+        # (the COO assembly's arrays, about 7 KiB per P1-P1 cell, are not in mesh/estimate.py's
+        # floor)
+        lo, hi = runs["mechanics-1"]["summary"], runs["mechanics-h025-1"]["summary"]
+        p["mechanics_bytes_per_cell"] = (hi["peak_rss_MiB"] - lo["peak_rss_MiB"]) * 2**20 \
+            / (hi["cells"] - lo["cells"])
     p["base_MiB"] = {}
     for name in ("mechanics-1", "mesentery-1"):
         if name in runs:
             cfg = load(RUNS[name][0], RUNS[name][1])
             d = runs[name]["summary"]
             p["base_MiB"][_memory_kind(cfg)] = d["peak_rss_MiB"] \
-                - d["cells"] * bytes_per_cell(cfg)[0] / 2**20
+                - d["cells"] * _bytes_per_cell(p, cfg) / 2**20
     p["w_setup"] = _overhead(m1["t_setup"] - p["setup_fixed_s"],
                              m2["t_setup"] - p["setup_fixed_s"], m1["cells"] / 2)
     if "mesentery-1" in runs:
@@ -207,13 +215,21 @@ def predict(p: dict, *, ranks: int, cells: float, mechanics_dofs: float, ep_dofs
 
 def memory_per_rank_MiB(p: dict, cfg, cells: float, ranks: int) -> float:
     """Peak RSS per rank: a base (calibrated: the 1-rank coarse run less its cells) and the
-    cells' share (mesh/estimate.py's bytes per cell, measured between two mesh sizes), with
-    one layer of ghost cells round a cube-like subdomain."""
-    per_cell, _ = bytes_per_cell(cfg)
+    cells' share (the mechanics' bytes per cell calibrated between two mesh sizes, the EP's
+    from mesh/estimate.py), with one layer of ghost cells round a cube-like subdomain."""
+    per_cell = _bytes_per_cell(p, cfg)
     own = cells / ranks
     ghost = 6.0 * own ** (2 / 3) if ranks > 1 else 0.0
     base = p.get("base_MiB", {}).get(_memory_kind(cfg), BASE_BYTES_PER_RANK / 2**20)
     return base + (own + ghost) * per_cell / 2**20
+
+
+def _bytes_per_cell(p: dict, cfg) -> float:
+    """mesh/estimate.py's bytes per cell, with the mechanics' as calibrated where it is."""
+    per_cell, _ = bytes_per_cell(cfg)
+    if "mechanics" in cfg.scene.physics and "mechanics_bytes_per_cell" in p:
+        per_cell += p["mechanics_bytes_per_cell"] - BYTES_PER_CELL["mechanics"]
+    return per_cell
 
 
 def _memory_kind(cfg) -> str:

@@ -280,17 +280,18 @@ def _key(run: dict) -> tuple:
 
 
 def _merged(previous: dict, runs: list[dict], ref: dict) -> dict:
-    """The earlier JSON's runs with this bench run's in their place (or added), each with
-    the presets it stands for; the reference's new values against its earlier run."""
-    new = {_key(r): r for r in runs}
-    # every preset is among this run's points, so an earlier run stands for none
-    merged = [new.pop(_key(r), {**r, "presets": [],
-                                "measured": r.get("measured", previous["date"][:10])})
-              for r in previous["runs"]]
-    merged += list(new.values())
+    """The earlier JSON's runs and this bench run's presets, as a series of their own
+    (kind "preset"): their wall times compare with each other, not with the earlier runs',
+    made on another day (the coarse point, in both, says by how much). Earlier presets
+    records are replaced; a rerun reference replaces the earlier one, and its new values are
+    compared with the earlier's."""
     old_ref = next(r for r in previous["runs"] if r["reference"])
     rerun = any(r["reference"] for r in runs)
-    return {"runs": merged, "richardson_p2": previous.get("richardson_p2", {}),
+    kept = [{**r, "presets": [] if r["kind"] != "preset" else r["presets"],
+             "measured": r.get("measured", previous["date"][:10])}
+            for r in previous["runs"] if r["kind"] != "preset" and not (rerun and r["reference"])]
+    new = [{**r, "kind": "preset"} if not r["reference"] else r for r in runs]
+    return {"runs": kept + new, "richardson_p2": previous.get("richardson_p2", {}),
             "reference_rerun_rel_diff": {k: _rel_diff(ref[k], old_ref["values"][k])
                                          for k in SCALARS} if rerun else None}
 
@@ -309,7 +310,8 @@ def _kind(point: tuple) -> str:
 #: (element, kind) -> the line style of its series in the figure (only the ladder is a
 #: line; layered and varied points are markers)
 SERIES_MARKERS = {("P1-P1", "gmsh"): "o-", ("P2-P1", "gmsh"): "s-", ("P1-P1", "layered"): "^",
-                  ("P2-P1", "layered"): "D", ("P1-P1", "varied"): "v", ("P2-P1", "varied"): "x"}
+                  ("P2-P1", "layered"): "D", ("P1-P1", "varied"): "v", ("P2-P1", "varied"): "x",
+                  ("P1-P1", "preset"): "*", ("P2-P1", "preset"): "P"}
 
 
 def _figure(runs):
@@ -326,8 +328,9 @@ def _figure(runs):
             pts = [(r["wall_s"], max(value(r), 1e-6), r) for r in sel if value(r) is not None]
             if not pts:
                 continue
+            when = f" (measured {sel[0]['measured']})" if kind == "preset" else ""
             ax.loglog([p[0] for p in pts], [p[1] for p in pts], marker,
-                      label=f"{element} {kind}")
+                      label=f"{element} {kind}{when}")
             for w, e, r in pts:
                 label = f"{r['mesh_size_cm']:g}" + \
                     (f" L{r['wall_layers']}" if r["wall_layers"] else "") + \
