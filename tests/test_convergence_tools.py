@@ -132,8 +132,8 @@ def test_merge_adds_the_presets_as_a_series_of_their_own():
            run(0.12, every=2, kind="varied", presets=("full",), measured="2026-12-24")]
     merged = wp._merged(previous, new, ref)
     rows = [(r["mesh_size_cm"], r["wall_s"], r["kind"], r["measured"]) for r in merged["runs"]]
-    assert rows == [(0.35, 8.0, "gmsh", "2026-12-20"), (0.25, 1.0, "gmsh", "2026-12-20"),
-                    (0.2, 1.0, "gmsh", "2026-12-20"), (0.35, 20.0, "preset", "2026-12-24"),
+    assert rows == [(0.35, 8.0, "gmsh", "2026-12-20 10:00"), (0.25, 1.0, "gmsh", "2026-12-20 10:00"),
+                    (0.2, 1.0, "gmsh", "2026-12-20 10:00"), (0.35, 20.0, "preset", "2026-12-24"),
                     (0.12, 1.0, "preset", "2026-12-24")]
     assert [r["presets"] for r in merged["runs"]] == [[], [], [], ["coarse"], ["full"]]
     assert merged["reference_rerun_rel_diff"] is None

@@ -149,6 +149,14 @@ def _run(point: tuple, comm, quick: bool) -> Path:
     return folder
 
 
+def _made(folder: Path) -> dict:
+    """When the run in ``folder`` ended (its summary's time) and the commit it ran on."""
+    summary = folder / "summary.json"
+    commit = json.loads(summary.read_text()).get("provenance", {}).get("git", {}).get("commit")
+    return {"measured": time.strftime("%Y-%m-%d %H:%M", time.gmtime(summary.stat().st_mtime)),
+            "commit": (commit or "")[:7]}
+
+
 def _window_times(folder: Path) -> dict:
     """The run's wall time without its EP warm-up [s] (a warm-up is made once per mesh and
     reused by every later run on it, so only some of the bench's runs would pay for it),
@@ -174,7 +182,7 @@ def run(out_dir, comm, quick: bool = False, presets_only: bool = False) -> dict:
     for point in (*todo, *(() if stored else (reference,))):   # the reference last
         folder = _run(point, comm, quick)
         q[point] = v = quantities(folder)
-        v.update(_window_times(folder))
+        v.update(_window_times(folder), **_made(folder))
         if comm.rank == 0:
             print(f"bench work-precision-coupled: {_name(*point)}: peak |u| "
                   f"{v['peak_displacement']:.4f} cm, volume defect {v['volume_defect']:.4f}, "
@@ -193,7 +201,7 @@ def run(out_dir, comm, quick: bool = False, presets_only: bool = False) -> dict:
                     "value, 0 for an incompressible wall); one penalised problem (K0 = E / "
                     "penalty_length_cm); P2-P1 at quadrature degree 2; wall times without "
                     "the EP warm-up (made once per mesh and reused), side by side within "
-                    "one bench run (a run's 'measured' date names it) on this machine (2 "
+                    "one bench run (a run's 'measured' time names it) on this machine (2 "
                     "cores)"}
     if presets_only:
         data.update(_merged(previous, runs, ref))
@@ -211,7 +219,7 @@ def _record(p: tuple, v: dict, ref: dict, reference: tuple, presets: dict) -> di
             "mechanics_every": every or config.load(SCENE, []).coupling.mechanics_every,
             "reference": p == reference, "kind": _kind(p),
             "presets": [name for name, point in presets.items() if point == p],
-            "measured": time.strftime("%Y-%m-%d"),
+            "measured": v["measured"], "commit": v["commit"],
             "dofs": v["dofs"], "wall_s": v["wall_s"], "mechanics_s": v["mechanics_s"],
             "krylov_s": v["krylov_s"], "peak_rss_MiB": v["peak_rss_MiB"],
             "newton_its": v["newton_its"], "values": {k: v[k] for k in SCALARS},
@@ -288,7 +296,7 @@ def _merged(previous: dict, runs: list[dict], ref: dict) -> dict:
     old_ref = next(r for r in previous["runs"] if r["reference"])
     rerun = any(r["reference"] for r in runs)
     kept = [{**r, "presets": [] if r["kind"] != "preset" else r["presets"],
-             "measured": r.get("measured", previous["date"][:10])}
+             "measured": r.get("measured", previous["date"][:16])}
             for r in previous["runs"] if r["kind"] != "preset" and not (rerun and r["reference"])]
     new = [{**r, "kind": "preset"} if not r["reference"] else r for r in runs]
     return {"runs": kept + new, "richardson_p2": previous.get("richardson_p2", {}),
