@@ -63,8 +63,9 @@ def test_conditioning_table_of_a_penalty_contact():
 
 def test_presets_are_points_of_the_frontier():
     """``bench work-precision-coupled`` places the presets by their discretisation: coarse
-    (and paper, the coarse mesh over another window) and medium are ladder points (the medium's contact facets are the ladder's 0.714 h), the
-    full preset a point of its own, finer than every P1-P1 ladder level."""
+    (and paper, the coarse mesh over another window) and medium are ladder points (the
+    medium's contact facets are the ladder's 0.714 h), the full preset a point of its own,
+    finer than every P1-P1 ladder level."""
     from parallel_gut.bench import work_precision_coupled as wp
     ladder = (*wp.POINTS, *wp.LAYERED, *wp.VARIED)
     presets = wp.preset_points(ladder)
@@ -132,8 +133,9 @@ def test_merge_adds_the_presets_as_a_series_of_their_own():
            run(0.12, every=2, kind="varied", presets=("full",), measured="2026-12-24")]
     merged = wp._merged(previous, new, ref)
     rows = [(r["mesh_size_cm"], r["wall_s"], r["kind"], r["measured"]) for r in merged["runs"]]
-    assert rows == [(0.35, 8.0, "gmsh", "2026-12-20 10:00"), (0.25, 1.0, "gmsh", "2026-12-20 10:00"),
-                    (0.2, 1.0, "gmsh", "2026-12-20 10:00"), (0.35, 20.0, "preset", "2026-12-24"),
+    earlier = "2026-12-20 10:00"
+    assert rows == [(0.35, 8.0, "gmsh", earlier), (0.25, 1.0, "gmsh", earlier),
+                    (0.2, 1.0, "gmsh", earlier), (0.35, 20.0, "preset", "2026-12-24"),
                     (0.12, 1.0, "preset", "2026-12-24")]
     assert [r["presets"] for r in merged["runs"]] == [[], [], [], ["coarse"], ["full"]]
     assert merged["reference_rerun_rel_diff"] is None

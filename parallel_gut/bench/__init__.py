@@ -58,8 +58,9 @@ BENCHMARKS = {
     "work-precision-coupled": ("work_precision_coupled", {}, "the coupled scene: wall time "
                                "against error for P1-P1 and P2-P1 walls over mesh sizes"),
     "work-precision-presets": ("work_precision_coupled", {"presets_only": True},
-                               "the presets coarse, medium and full (and the reference) as "
-                               "points of work-precision-coupled, merged into its JSON"),
+                               "every preset's discretisation as a point of "
+                               "work-precision-coupled, merged into its JSON as a series "
+                               "of its own"),
     "mechanics-levers": ("mechanics_levers", {}, "mechanics and EP: each cost lever alone "
                          "against the default on the coarse mesentery window"),
     "mef": ("mef", {}, "mechano-electric feedback: healthy and severe-hernia scenes with the "

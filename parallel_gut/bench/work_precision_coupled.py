@@ -21,10 +21,11 @@ the Jacobian's kernel work.
 The presets (``coarse``, ``medium``, ``medium-contact``, ``paper``, ``full``) are points
 (``PRESETS``): their mesh, contact facets and mechanics interval, read from the scene's
 ``[presets]`` tables, at the frontier's window, outputs and penalty; a preset that coincides
-with a ladder point is that point. ``bench work-precision-presets`` runs only the presets and the reference and
-merges them into an existing ``work-precision-coupled.json`` (each run records when it was
-measured); the reference's series are stored in the JSON, so that a later merge can do
-without its run.
+with a ladder point is that point. ``bench work-precision-presets`` runs only the presets
+(and the reference, unless an earlier JSON stands for it) and merges them into an existing
+``work-precision-coupled.json`` as a series of their own (each run records when it ended
+and its commit); the reference's series are stored in the JSON, so that a later merge can
+do without its run.
 
 Runs are in-process into ``results/work-precision-runs`` (a complete run there is reused:
 an interrupted bench resumes). ``--quick``: two coarse levels over a short window, for the
@@ -179,7 +180,8 @@ def run(out_dir, comm, quick: bool = False, presets_only: bool = False) -> dict:
                                                                 *presets.values()))
     q = {}
     stored = _stored_reference(previous, reference)
-    for point in (*todo, *(() if stored else (reference,))):   # the reference last
+    last = () if stored or reference in todo else (reference,)
+    for point in (*todo, *last):   # the reference last
         folder = _run(point, comm, quick)
         q[point] = v = quantities(folder)
         v.update(_window_times(folder), **_made(folder))
