@@ -154,9 +154,14 @@ def _rel(a, b) -> float | None:
     return float(abs(a - b) / abs(b))
 
 
+def scalar_errors(q: dict, ref: dict) -> dict:
+    """Relative errors of the run ``q``'s scalar figures (SCALARS) against ``ref``'s."""
+    return {k: _rel(q[k], ref[k]) for k in SCALARS}
+
+
 def errors(q: dict, ref: dict) -> dict:
     """Relative errors of the run ``q`` against the reference run ``ref``."""
-    out = {k: _rel(q[k], ref[k]) for k in SCALARS}
+    out = scalar_errors(q, ref)
     l2 = [_series_l2(q["t"], q["probe_displacement"][p], ref["t"], ref["probe_displacement"][p])
           for p in PROBES]
     l2 = [e for e in l2 if e is not None]

@@ -47,7 +47,7 @@ from parallel_gut.config import ConfigError
 from parallel_gut.solvers.options import temporary
 from parallel_gut.bench.coupled_convergence import (CONTACT_RATIO, PENALTY_LENGTH_CM, QOIS,
                                                     SCALARS, WINDOW_S, errors, quantities,
-                                                    richardson)
+                                                    richardson, scalar_errors)
 
 WORK = Path("results") / "work-precision-runs"
 SCENE = "mesentery"
@@ -227,7 +227,7 @@ def _record(p: tuple, v: dict, ref: dict, reference: tuple, presets: dict) -> di
             "newton_its": v["newton_its"], "values": {k: v[k] for k in SCALARS},
             "slice_volume_change": v["slice_volume_change"],
             "errors": None if p == reference else
-            errors(v, ref) if "t" in ref else {k: _rel_diff(v[k], ref[k]) for k in SCALARS}}
+            errors(v, ref) if "t" in ref else scalar_errors(v, ref)}
 
 
 def _richardson(points, q: dict, ref: dict) -> dict:
@@ -297,17 +297,12 @@ def _merged(previous: dict, runs: list[dict], ref: dict) -> dict:
     compared with the earlier's."""
     old_ref = next(r for r in previous["runs"] if r["reference"])
     rerun = any(r["reference"] for r in runs)
-    kept = [{**r, "presets": [] if r["kind"] != "preset" else r["presets"],
-             "measured": r.get("measured", previous["date"][:16])}
+    kept = [{**r, "presets": [], "measured": r.get("measured", previous["date"][:16])}
             for r in previous["runs"] if r["kind"] != "preset" and not (rerun and r["reference"])]
     new = [{**r, "kind": "preset"} if not r["reference"] else r for r in runs]
     return {"runs": kept + new, "richardson_p2": previous.get("richardson_p2", {}),
-            "reference_rerun_rel_diff": {k: _rel_diff(ref[k], old_ref["values"][k])
-                                         for k in SCALARS} if rerun else None}
-
-
-def _rel_diff(a, b) -> float | None:
-    return None if a is None or b is None or b == 0 else float(abs(a - b) / abs(b))
+            "reference_rerun_rel_diff": scalar_errors(ref, old_ref["values"]) if rerun
+            else None}
 
 
 def _kind(point: tuple) -> str:
